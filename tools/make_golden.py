@@ -77,7 +77,10 @@ def make_gmm(out: Path) -> None:
 
 def make_mlp(out: Path) -> None:
     torch.manual_seed(0)
-    net = InitialGraspMlp(MlpConfig(d_in=33, hidden=(16, 16), activation="gelu")).eval()
+    # With the skip on the last input (the opening), as the shipped initial grasp.
+    net = InitialGraspMlp(
+        MlpConfig(d_in=33, hidden=(16, 16), activation="gelu", skip_input=32)
+    ).eval()
     _randomise(net, 1)
     net.set_normalisation(torch.rand(33) * 100, torch.rand(33) * 50 + 1, [400.0], [50.0])
     x = np.random.default_rng(1).uniform(0, 300, size=(16, 33)).astype(np.float32)

@@ -31,8 +31,13 @@ class ControllerConfig:
     # Approach and closing.
     pregrasp_margin_mm: float = _f(15.0, 0.0, 70.0, "open this much wider than the object")
     approach_speed_mm_s: float = _f(150.0, 1.0, 1000.0, "arm speed towards the grasp pose")
-    close_speed: int = _f(250, 1, 1000, "finger speed while closing to contact (device units)")
+    close_speed: int = _f(400, 1, 1000, "finger speed while closing to contact (device units)")
     close_force: int = _f(40, 1, 1000, "force limit while closing, low so contact is gentle")
+    # A fast touch of a thin wall overshoots: the fingers' momentum and the debounce ticks load
+    # the pads before contact is confirmed. So the last contact_zone_mm before the object's width
+    # (when the task gives it) and everything after the first touch close at contact_speed.
+    contact_speed: int = _f(80, 1, 1000, "finger speed for the final approach (device units)")
+    contact_zone_mm: float = _f(3.0, 0.0, 70.0, "slow down this far before the object's width")
     contact_counts: float = _f(150.0, 1.0, 1e6, "calibrated counts summed on a pad = contact")
     contact_ticks: int = _f(2, 1, 1000, "both pads above contact_counts this many ticks")
     # Initial grasp.
@@ -54,6 +59,14 @@ class ControllerConfig:
     on_fault: FaultAction = _f("hold", doc="hold: keep the opening, stop adapting; open: let go")  # noqa: RUF009
     lost_counts: float = _f(40.0, 0.0, 1e6, "both pads below this = object lost")
     lost_ticks: int = _f(16, 1, 10000, "lost this many ticks = object lost")
+    # Carried or not (tactile shear): the object's weight drags the pad skin down, so the pads'
+    # pressure centroids move down the rows at the lift. When they sit *above* where they were
+    # before the lift, the pads push the object down instead of carrying it: it slid onto a
+    # support (the table) while the pads still touch it, which the "lost" guard cannot see.
+    taxel_pitch_mm: float = _f(5.0, 0.1, 50.0, "pad taxel spacing (4x4 at 5 mm: a 20 mm pad)")
+    load_filter_s: float = _f(0.1, 0.001, 10.0, "time constant of the centroid filter")
+    unloaded_shift_mm: float = _f(0.05, 0.0, 10.0, "centroid this far above its pre-lift place")
+    unloaded_s: float = _f(0.5, 0.0, 60.0, "... this long while held still = not carried")
     # Deadlines (a state that outlives its deadline faults).
     approach_timeout_s: float = _f(6.0, 0.1, 600.0)
     close_timeout_s: float = _f(4.0, 0.1, 600.0)

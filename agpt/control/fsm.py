@@ -60,6 +60,9 @@ class GraspMachine:
     stroke_mm: float = 70.0  # the gripper's stroke: opening units per mm
     #: Squeeze allowed past contact (mm); the opening floor. Per object when the task knows it.
     max_squeeze_mm: float = -1.0
+    #: CLOSING moves at ``contact_speed`` below this opening (the object's width plus
+    #: ``contact_zone_mm``); -1 = width unknown: slow down at the first touch only.
+    slow_opening: float = -1.0
     history: list[TransitionRecord] = field(default_factory=list)
     adapt_count: int = 0
     fault_reason: str = ""
@@ -147,10 +150,14 @@ class GraspMachine:
 
     def on_enter_INITIAL_GRASP(self) -> None:
         # The floor comes from where the fingers touched: no crushing below contact - max_squeeze.
+        # "Where they touched" is the start of the contact run, not this tick: the debounce ticks
+        # in between already squeezed the object, and a floor measured from the squeezed
+        # opening would allow that squeeze twice.
         c = self.cfg
         squeeze_mm = c.max_squeeze_mm if self.max_squeeze_mm < 0 else self.max_squeeze_mm
         squeeze = squeeze_mm * UNITS_MAX / self.stroke_mm
-        self.opening_floor = max(0.0, self.measured_opening - squeeze)
+        contact = max(self.measured_opening, self.inputs.touch_opening)
+        self.opening_floor = max(0.0, contact - squeeze)
         sp = self.setpoint
         sp.opening = min(self.measured_opening, max(self.opening_floor, self.inputs.grasp_opening))
         sp.speed, sp.force = c.grasp_speed, c.force_cap

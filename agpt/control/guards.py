@@ -47,6 +47,10 @@ def object_lost(i: TickInputs, c: ControllerConfig) -> bool:
     return i.lost_run >= c.lost_ticks
 
 
+def object_unloaded(i: TickInputs, c: ControllerConfig) -> bool:
+    return i.unloaded_run >= c.ticks(c.unloaded_s)
+
+
 def release_requested(i: TickInputs, c: ControllerConfig) -> bool:
     return i.release_requested
 

@@ -33,12 +33,13 @@ from agpt.control.safety import CLAMP_FLOOR, CLAMP_FORCE, SafetyLayer
 from agpt.control.states import STATE_CODES, State
 from agpt.core import TickEngine
 from agpt.features import FeaturePipeline
-from agpt.hardware.base import N_TAXELS, UNITS_MAX, GripperStatus, Pose
+from agpt.hardware.base import N_TAXELS, TAXEL_COLS, TAXEL_ROWS, UNITS_MAX, GripperStatus, Pose
 from agpt.hardware.errors import HardwareError
 from agpt.hardware.tactile import Calibration
 
 _MOVING = frozenset({GripperStatus.CLOSING, GripperStatus.OPENING})
 _HOLDING = frozenset({State.LIFT, State.HOLD, State.ADAPT})
+_CARRYING = frozenset({State.HOLD, State.ADAPT})  # lifted: the pads should carry the weight
 
 
 @dataclass
@@ -129,6 +130,8 @@ class Controller:
         if object_width_mm is not None:
             pre = (object_width_mm + self.cfg.pregrasp_margin_mm) * UNITS_MAX / gripper.stroke_mm
             self.fsm.pregrasp_opening = min(float(UNITS_MAX), pre)
+            slow = (object_width_mm + self.cfg.contact_zone_mm) * UNITS_MAX / gripper.stroke_mm
+            self.fsm.slow_opening = min(float(UNITS_MAX), slow)
         truth = backend.truth()
         self.log = TickLog(max_ticks, tuple(truth) if truth else ())
         self.tick_index = 0
@@ -140,6 +143,13 @@ class Controller:
         # Per-pad views of the calibrated taxels, made once (slicing per tick makes objects).
         self._pad0 = self.features.taxels[: N_TAXELS // 2]
         self._pad1 = self.features.taxels[N_TAXELS // 2 :]
+        # Row position (mm, down the rows) of each pad taxel, for the pressure centroids.
+        rows = np.arange(TAXEL_ROWS * TAXEL_COLS) // TAXEL_COLS  # row-major taxel order
+        self._row_mm = (rows - (TAXEL_ROWS - 1) / 2.0) * self.cfg.taxel_pitch_mm
+        self._load_alpha = min(1.0, self.cfg.period_s / self.cfg.load_filter_s)
+        self._centroid_mm = 0.0  # filtered mean centroid of both pads (valid once in contact)
+        self._centroid_valid = False
+        self._centroid_ref_mm = 0.0  # its place before the lift (tracked in INITIAL_GRASP)
         self._sent: tuple[int, int, int] | None = None
         self._arm_version = 0
         self._held_once = False
@@ -226,9 +236,16 @@ class Controller:
         # 4. guard inputs, then the state machine
         p0, p1 = float(self._pad0.sum()), float(self._pad1.sum())
         i.pad_counts = (p0, p1)
-        i.contact_run = i.contact_run + 1 if min(p0, p1) > cfg.contact_counts else 0
+        if min(p0, p1) > cfg.contact_counts:
+            if i.contact_run == 0:
+                i.touch_opening = fsm.measured_opening  # where this contact run began
+            i.contact_run += 1
+        else:
+            i.contact_run = 0
+        i.touched = max(p0, p1) > cfg.contact_counts
         in_hold = fsm.state in _HOLDING
         i.lost_run = i.lost_run + 1 if in_hold and max(p0, p1) < cfg.lost_counts else 0
+        self._update_load_cue(p0, p1, arm_moving)
         margin = self.stability_margin()
         i.margin = margin
         if margin < 0.0:
@@ -257,7 +274,14 @@ class Controller:
         # 5. control law and safety
         sp = fsm.setpoint
         st = fsm.state
-        if st is State.ADAPT and sp.adapting:
+        if (
+            st is State.CLOSING
+            and sp.speed != cfg.contact_speed
+            and (i.touched or 0.0 <= fsm.measured_opening <= fsm.slow_opening)
+        ):
+            # Final approach: touch the object slowly (see ControllerConfig.contact_speed).
+            sp.speed = cfg.contact_speed
+        elif st is State.ADAPT and sp.adapting:
             # The paper's theta' = theta + dtheta: the policy gives the command's offset from the
             # measured opening (as the demonstrations label it); the safety layer rate-limits it.
             sp.opening = self.adapt_target()
@@ -308,6 +332,33 @@ class Controller:
     def adapt_target(self) -> float:
         """Real-time. The opening ADAPT asks for; he-AGPT: theta + the policy's dtheta."""
         return self.fsm.measured_opening + float(self.out[2])
+
+    def _update_load_cue(self, p0: float, p1: float, arm_moving: bool) -> None:
+        """Real-time. Is the object carried? The mean pad pressure centroid (down the rows),
+        filtered, against its place before the lift; counts the ticks it sits above it."""
+        i, cfg, st = self.fsm.inputs, self.cfg, self.fsm.state
+        if min(p0, p1) > cfg.contact_counts:
+            c0 = float(np.dot(self._pad0, self._row_mm)) / p0
+            c1 = float(np.dot(self._pad1, self._row_mm)) / p1
+            c = 0.5 * (c0 + c1)
+            if self._centroid_valid:
+                self._centroid_mm += self._load_alpha * (c - self._centroid_mm)
+            else:
+                self._centroid_mm, self._centroid_valid = c, True
+        else:
+            self._centroid_valid = False  # re-seeded at the next contact
+        if st is State.INITIAL_GRASP or st is State.CLOSING:
+            self._centroid_ref_mm = self._centroid_mm  # the object rests on the table here
+            i.load_shift_mm = 0.0
+        elif self._centroid_valid:
+            i.load_shift_mm = self._centroid_mm - self._centroid_ref_mm
+        unloaded = (
+            st in _CARRYING
+            and self._centroid_valid
+            and not arm_moving
+            and i.load_shift_mm <= -cfg.unloaded_shift_mm
+        )
+        i.unloaded_run = i.unloaded_run + 1 if unloaded else 0
 
     def _calibrate(self, counts: np.ndarray) -> None:
         self._cal_frames[self._cal_n] = counts
@@ -366,7 +417,8 @@ class Controller:
             truth = self.backend.truth()
             for name in log.sim_columns:
                 f[name][k] = truth[name]
-            if self.fsm.state in _HOLDING and truth.get("sim.contact", 0.0) > 0.5:
+            carried = truth.get("sim.contact", 0.0) > 0.5 and not truth.get("sim.on_table", 0.0)
+            if self.fsm.state in _HOLDING and carried:
                 mass = truth.get("sim.mass_g")
                 intact = not truth.get("sim.dropped", 0.0) and not truth.get("sim.crushed", 0.0)
                 if mass is not None and intact:
@@ -417,9 +469,10 @@ class Controller:
         )
         if sim_crushed:
             outcome = "crushed"  # simulator truth: the squeeze exceeded the object's crush force
-        elif "lose" in triggers or sim_dropped:
-            # Simulator truth also counts an object that slid out of the grasp while a pad still
-            # touched it (slip beyond the drop distance): the tactile guard cannot see that.
+        elif "lose" in triggers or "grounded" in triggers or sim_dropped:
+            # "grounded": the tactile shear cue saw the object slide down onto a support with the
+            # pads still on it. Simulator truth also counts a slide beyond the drop distance that
+            # neither tactile guard saw (a warning below says so).
             outcome = "dropped"
         elif self.fsm.state is State.FAULT:
             outcome = "fault"
@@ -441,6 +494,20 @@ class Controller:
             dropped = np.flatnonzero(log.f64["sim.dropped"][: log.n] > 0.5)
             drop_t = float(log.f64["timestamp"][dropped[0]]) if dropped.size else None
         warnings = []
+        grounded = [h for h in hist if h.trigger == "grounded"]
+        if grounded:
+            warnings.append(
+                f"at t = {grounded[0].t_s:.2f} s the pads stopped carrying the object (tactile "
+                "shear reversed while lifted): it slid down onto a support with the pads still "
+                "on it; counted as dropped"
+            )
+        elif sim_dropped and "lose" not in triggers and drop_t is not None:
+            warnings.append(
+                f"simulator truth: the object slid out of the grasp at t = {drop_t:.2f} s (slip "
+                "beyond the drop distance) but no tactile guard saw it (the pads still touch "
+                f"it; the state machine ended in {self.fsm.state.value}): on hardware this "
+                "would have been reported as held"
+            )
         if any(
             m.is_placeholder for m in (self.engine.stability, self.engine.policy, self.engine.grasp)
         ):

@@ -39,7 +39,15 @@ class TickInputs:
     deadline_tick: int = -1  # the current state faults at this tick; -1 = none
     pad_counts: tuple[float, float] = (0.0, 0.0)  # calibrated counts summed per pad
     contact_run: int = 0  # ticks both pads have been above contact_counts
+    #: Measured opening at the first tick of the present contact run: where the fingers met the
+    #: object, before the debounce ticks squeezed it further (-1 = no contact yet).
+    touch_opening: float = -1.0
+    touched: bool = False  # a pad feels something (either pad above contact_counts)
     lost_run: int = 0  # ticks both pads have been below lost_counts (while holding)
+    #: Mean pad pressure-centroid shift down the rows (mm) from its place before the lift:
+    #: > 0 the pads carry the object's weight, < 0 they push it down onto a support.
+    load_shift_mm: float = 0.0
+    unloaded_run: int = 0  # ticks held still (HOLD / ADAPT) with load_shift_mm <= -unloaded_shift
     margin: float = 0.0  # stability score minus threshold (> 0 = stable)
     unstable_run: int = 0
     stable_run: int = 0
@@ -102,6 +110,13 @@ TRANSITIONS: tuple[Transition, ...] = (
         State.IDLE,
         "object_lost",
         "contact lost: the object dropped",
+    ),
+    Transition(
+        "grounded",
+        (State.HOLD, State.ADAPT),
+        State.IDLE,
+        "object_unloaded",
+        "pads push the object down instead of carrying it (shear reversed): it slid onto a support",
     ),
     Transition(
         "release",

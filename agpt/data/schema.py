@@ -143,6 +143,9 @@ SIM_COLUMNS: tuple[Column, ...] = tuple(
         ("sim.load_force_n", "N"),
         ("sim.contact", "0/1"),
         ("sim.contact_lost", "0/1"),
+        # Added after logs were first written: optional like every sim.* column (default NaN),
+        # so older logs without it still read; a reader must treat a missing column as unknown.
+        ("sim.on_table", "0/1"),
         ("sim.dropped", "0/1"),
         ("sim.crushed", "0/1"),
         ("sim.external_force_z_n", "N"),

@@ -55,6 +55,7 @@ _BUFFER_NAMES = {
     "in_scale": "input.scale",
     "out_mean": "output.mean",
     "out_scale": "output.scale",
+    "out_skip": "output.skip",  # initial grasp only; written only when non-zero
 }
 
 
@@ -129,7 +130,10 @@ def write_model_file(
 def _torch_tensors(module: Any) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {}
     for key, value in module.state_dict().items():
-        out[_BUFFER_NAMES.get(key, key)] = value.detach().cpu().numpy().astype(np.float32)
+        arr = value.detach().cpu().numpy().astype(np.float32)
+        if key == "out_skip" and not arr.any():
+            continue  # no skip: the file stays the plain y = output.mean + output.scale * net(z)
+        out[_BUFFER_NAMES.get(key, key)] = arr
     return out
 
 
@@ -156,7 +160,10 @@ def export_initial_grasp(
         placeholder=placeholder,
         extra={"agpt.mlp.activations": ",".join(module.activations)},
     )
-    return write_model_file(path, _torch_tensors(module), meta)
+    tensors = _torch_tensors(module)
+    if "output.skip" in tensors:
+        meta["agpt.normalisation"] += " + output.skip @ x"
+    return write_model_file(path, tensors, meta)
 
 
 def export_adaptation(

@@ -3,7 +3,10 @@
 Paper defaults (DESIGN §1), every one overridable:
 
 * initial grasp: MLP, MSE, SGD, lr 1e-3, batch 64, 50 epochs, 80/20 split. Plain SGD at lr 1e-3
-  barely moves in 50 epochs; momentum 0.9 is the one addition (``momentum=0`` is the paper's).
+  barely moves in 50 epochs; momentum 0.9 is one addition (``momentum=0`` is the paper's). The
+  other: the output carries a skip from the input opening (``skip_opening``), so the network
+  learns the squeeze past the contact opening; the absolute form (``skip_opening=false``) left a
+  few opening units of error, several times the force a stiff object needs.
 * stability: GMM, 2 components, 100 iterations, k-means init; the threshold on the ROC curve.
 * adaptation: self-attention + MLP, Adam, lr 1e-3, batch 64, 100 epochs, MSE.
 
@@ -37,6 +40,7 @@ class GraspTrainConfig:
     epochs: int = 50
     val_fraction: float = 0.2
     seed: int = 0
+    skip_opening: bool = True  # a = theta + net(S, theta); theta is the last input column
 
 
 @dataclass
@@ -153,9 +157,17 @@ def fit_initial_grasp(
     _check(x, y, "initial grasp")
     torch.manual_seed(cfg.seed)
     tr, va = split_by_group(groups, cfg.val_fraction, cfg.seed)
+    skip = x.shape[1] - 1 if cfg.skip_opening else -1
     net = InitialGraspMlp(
-        MlpConfig(d_in=x.shape[1], hidden=tuple(cfg.hidden), activation=cfg.activation)
+        MlpConfig(
+            d_in=x.shape[1],
+            hidden=tuple(cfg.hidden),
+            activation=cfg.activation,
+            skip_input=skip,
+        )
     )
+    # The network's own target: the opening, or with the skip the (negative) squeeze a - theta.
+    y = y - x[:, skip].astype(np.float64) if skip >= 0 else y
     m, s = _scale(x[tr].astype(np.float64))
     ym, ys = float(y[tr].mean()), float(max(y[tr].std(), 1.0))
     net.set_normalisation(m, s, [ym], [ys])
@@ -170,8 +182,8 @@ def fit_initial_grasp(
     # Loss on the standardised target, so the learning rate means the same for any units.
     yt = torch.from_numpy(((y - ym) / ys).astype(np.float32))[:, None]
 
-    def fwd(model: Any, xb: Any) -> Any:
-        return (model(xb) - model.out_mean) / model.out_scale
+    def fwd(model: Any, xb: Any) -> Any:  # the standardised network output, before the skip
+        return (model(xb) - xb @ model.out_skip.T - model.out_mean) / model.out_scale
 
     curves = _epochs(
         net,

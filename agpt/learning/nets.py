@@ -91,10 +91,21 @@ class MlpConfig:
     hidden: tuple[int, ...] = (64, 64)
     d_out: int = 1
     activation: str = "relu"
+    #: Index of an input added to the output (a linear skip, ``y += x[skip_input]``), or -1.
+    #: The initial grasp uses the opening theta: the network then predicts the squeeze past the
+    #: contact opening, which is small and similar across objects, instead of the opening itself
+    #: (whose spread is the spread of object widths). On stiff objects one opening unit is about
+    #: 0.5 N, so the absolute form's error of a few units was several times the force needed.
+    skip_input: int = -1
 
 
 class InitialGraspMlp(_Scaled):
-    """y = out_mean + out_scale * mlp((x - in_mean) / in_scale)."""
+    """y = out_mean + out_scale * mlp((x - in_mean) / in_scale) + out_skip @ x.
+
+    ``out_skip`` [d_out, d_in] is zero except for ``config.skip_input`` (the file's
+    ``output.skip`` tensor, written only when non-zero)."""
+
+    out_skip: torch.Tensor
 
     def __init__(self, config: MlpConfig | None = None) -> None:
         super().__init__()
@@ -104,6 +115,12 @@ class InitialGraspMlp(_Scaled):
         self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in itertools.pairwise(widths))
         self.act = activation(c.activation)
         self._init_scaling(c.d_in, c.d_out)
+        if not -1 <= c.skip_input < c.d_in:
+            raise ValueError(f"skip_input={c.skip_input}: expected -1 or an input index < {c.d_in}")
+        skip = torch.zeros(c.d_out, c.d_in)
+        if c.skip_input >= 0:
+            skip[:, c.skip_input] = 1.0
+        self.register_buffer("out_skip", skip)
 
     @property
     def activations(self) -> list[str]:
@@ -116,7 +133,10 @@ class InitialGraspMlp(_Scaled):
             h = layer(h)
             if i + 1 < len(self.layers):
                 h = self.act(h)
-        return self.out_mean + self.out_scale * h
+        y = self.out_mean + self.out_scale * h
+        if self.config.skip_input >= 0:
+            y = y + x @ self.out_skip.T
+        return y
 
 
 @dataclass
@@ -154,10 +174,13 @@ class CausalSelfAttention(nn.Module):
         self.out = nn.Linear(c.d_model, c.d_model)
         slopes = alibi_slopes(c.n_heads) if c.alibi else torch.zeros(c.n_heads)
         self.register_buffer("slopes", slopes, persistent=False)
+        self._bias_cache: dict[tuple[int, int, torch.device], torch.Tensor] = {}
 
-    def bias(self, t: int, device: torch.device) -> torch.Tensor:
-        """(H, T, T) additive bias: -slope * (i - j) inside the causal window, -inf outside."""
-        i = torch.arange(t, device=device)[:, None]
+    def bias(self, t: int, device: torch.device, n_q: int | None = None) -> torch.Tensor:
+        """(H, n_q, T) additive bias: -slope * (i - j) inside the causal window, -inf outside;
+        the queries are the last ``n_q`` of the T positions (all by default)."""
+        n_q = t if n_q is None else n_q
+        i = torch.arange(t - n_q, t, device=device)[:, None]
         j = torch.arange(t, device=device)[None, :]
         dist = (i - j).float()
         allowed = (dist >= 0) & (dist < self.c.window)
@@ -165,17 +188,29 @@ class CausalSelfAttention(nn.Module):
         b = -slopes[:, None, None] * dist[None]
         return b.masked_fill(~allowed[None], float("-inf"))
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, n_q: int | None = None) -> torch.Tensor:
+        """(B, T, d) -> (B, n_q, d): outputs for the last ``n_q`` positions (all by default),
+        each attending over its causal window of the T inputs."""
         bsz, t, dm = x.shape
+        n_q = t if n_q is None else n_q
         h = self.c.n_heads
         dh = dm // h
-        q, k, v = self.qkv(x).split(dm, dim=-1)
-        q = q.view(bsz, t, h, dh).transpose(1, 2)
-        k = k.view(bsz, t, h, dh).transpose(1, 2)
-        v = v.view(bsz, t, h, dh).transpose(1, 2)
-        scores = q @ k.transpose(-1, -2) / math.sqrt(dh) + self.bias(t, x.device)
+        if n_q == t:
+            q, k, v = self.qkv(x).split(dm, dim=-1)
+        else:  # queries only where outputs are wanted; keys and values everywhere
+            w, b = self.qkv.weight, self.qkv.bias
+            q = nn.functional.linear(x[:, t - n_q :], w[:dm], b[:dm])
+            k, v = nn.functional.linear(x, w[dm:], b[dm:]).split(dm, dim=-1)
+        q = q.reshape(bsz, n_q, h, dh).transpose(1, 2)
+        k = k.reshape(bsz, t, h, dh).transpose(1, 2)
+        v = v.reshape(bsz, t, h, dh).transpose(1, 2)
+        key = (t, n_q, x.device)
+        bias = self._bias_cache.get(key)
+        if bias is None:  # built once per shape: the mask is the same for every batch
+            bias = self._bias_cache[key] = self.bias(t, x.device, n_q)
+        scores = q @ k.transpose(-1, -2) / math.sqrt(dh) + bias
         o = torch.softmax(scores, dim=-1) @ v
-        out: torch.Tensor = self.out(o.transpose(1, 2).reshape(bsz, t, dm))
+        out: torch.Tensor = self.out(o.transpose(1, 2).reshape(bsz, n_q, dm))
         return out
 
 
@@ -191,8 +226,10 @@ class AttentionBlock(nn.Module):
         self.ff2 = nn.Linear(c.d_ff, c.d_model)
         self.act = activation(c.ff_activation)
 
-    def forward(self, h: torch.Tensor) -> torch.Tensor:
-        h = h + self.attn(self.ln1(h))
+    def forward(self, h: torch.Tensor, n_q: int | None = None) -> torch.Tensor:
+        """(B, T, d) -> (B, n_q, d), the last ``n_q`` positions (all by default)."""
+        n_q = h.shape[1] if n_q is None else n_q
+        h = h[:, h.shape[1] - n_q :] + self.attn(self.ln1(h), n_q)
         out: torch.Tensor = h + self.ff2(self.act(self.ff1(self.ln2(h))))
         return out
 
@@ -217,9 +254,25 @@ class AttentionPolicyNet(_Scaled):
         return [self.config.head_activation] * (len(self.head) - 1) + ["identity"]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self._run(x, [None] * len(self.blocks))
+
+    def forward_last(self, x: torch.Tensor) -> torch.Tensor:
+        """Output at the last time step of each window: (batch, T, d_in) -> (batch,).
+
+        Equal to ``forward(x)[:, -1]`` but computes only the receptive field, as the C++ core
+        does: the input is cut to its last ``receptive_field`` steps and block b evaluates only
+        the (n_blocks - 1 - b) * (window - 1) + 1 positions the blocks above it read. Training
+        on windows is about 3x faster for it."""
+        c = self.config
+        t = x.shape[1]
+        rf = min(t, c.receptive_field)
+        n_q = [min(t, (c.n_blocks - 1 - b) * (c.window - 1) + 1) for b in range(c.n_blocks)]
+        return self._run(x[:, t - rf :], n_q)[:, -1]
+
+    def _run(self, x: torch.Tensor, n_q: list[int | None]) -> torch.Tensor:
         h = self.in_proj((x - self.in_mean) / self.in_scale)
-        for block in self.blocks:
-            h = block(h)
+        for block, n in zip(self.blocks, n_q, strict=True):
+            h = block(h, n)
         h = self.ln_f(h)
         for i, layer in enumerate(self.head):
             h = layer(h)
@@ -227,10 +280,6 @@ class AttentionPolicyNet(_Scaled):
                 h = self.head_act(h)
         y: torch.Tensor = self.out_mean + self.out_scale * h[..., 0]
         return y
-
-    def forward_last(self, x: torch.Tensor) -> torch.Tensor:
-        """Output at the last time step of each window: (batch, T, d_in) -> (batch,)."""
-        return self.forward(x)[:, -1]
 
 
 @dataclass
@@ -277,5 +326,8 @@ def load_checkpoint(path: str | Path) -> InitialGraspMlp | AttentionPolicyNet:
         module = AttentionPolicyNet(AttentionConfig(**cfg))
     else:
         raise ValueError(f"{path}: checkpoint kind {kind!r}, expected initial_grasp or adaptation")
-    module.load_state_dict(blob["state_dict"])
+    state = dict(blob["state_dict"])
+    if isinstance(module, InitialGraspMlp):
+        state.setdefault("out_skip", module.out_skip)  # checkpoints from before the skip
+    module.load_state_dict(state)
     return module.eval()

@@ -83,6 +83,8 @@ class SimTruth:
             "sim.load_force_n": self.load_force_n,
             "sim.contact": float(self.pad_contact[0] and self.pad_contact[1]),
             "sim.contact_lost": float(self.contact_lost),
+            # The object touches the table: with a pad still on it, "held" is not "carried".
+            "sim.on_table": float(self.on_table),
             "sim.dropped": float(self.dropped),
             "sim.crushed": float(self.crushed),
         }

@@ -98,9 +98,24 @@ std::shared_ptr<Mlp> Mlp::from_tensors(const TensorDict& t, const Metadata& meta
   const std::int64_t d = mean.shape[0];
   auto layers = dense_layers_from_tensors(t, prefix, require_meta(meta, "agpt.mlp.activations"), d);
   const std::int64_t out = layers.back().weight.rows();
-  return std::make_shared<Mlp>(std::move(layers), vec_f32(t, "input.mean", d),
-                               vec_f32(t, "input.scale", d), vec_f32(t, "output.mean", out),
-                               vec_f32(t, "output.scale", out));
+  auto mlp = std::make_shared<Mlp>(std::move(layers), vec_f32(t, "input.mean", d),
+                                   vec_f32(t, "input.scale", d), vec_f32(t, "output.mean", out),
+                                   vec_f32(t, "output.scale", out));
+  if (t.count("output.skip")) {
+    const Tensor& s = require_tensor(t, "output.skip", DType::F32, {out, d});
+    mlp->set_skip(Eigen::Map<const MatrixXfR>(s.as<float>(), out, d));
+  }
+  return mlp;
+}
+
+void Mlp::set_skip(MatrixXfR skip) {
+  if (skip.rows() != out_dim() || skip.cols() != in_dim()) {
+    throw ModelError("MLP: output.skip must have shape [" + std::to_string(out_dim()) + ", " +
+                     std::to_string(in_dim()) + "], got [" + std::to_string(skip.rows()) + ", " +
+                     std::to_string(skip.cols()) + "]");
+  }
+  if (!skip.allFinite()) throw ModelError("MLP: output.skip holds NaN or infinity");
+  skip_ = std::move(skip);
 }
 
 void Mlp::forward_raw(const float* x, float* y) const {
@@ -123,6 +138,7 @@ void Mlp::predict(const float* x, float* y) const {
   forward_raw(z_.data(), y);
   Eigen::Map<Eigen::VectorXf> yv(y, out_dim());
   yv = yv.cwiseProduct(out_scale_) + out_mean_;
+  if (skip_.size() != 0) yv.noalias() += skip_ * Eigen::Map<const Eigen::VectorXf>(x, in_dim());
 }
 
 }  // namespace agpt

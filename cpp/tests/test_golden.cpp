@@ -47,6 +47,7 @@ TEST(mlp_matches_torch_golden) {
   const Tensor& x = f.tensors.at("golden.x");
   const Tensor& y = f.tensors.at("golden.y");
   CHECK(net->in_dim() == x.shape[1]);
+  CHECK(net->has_skip());  // the golden network carries the opening skip (output.skip)
   for (std::int64_t i = 0; i < x.shape[0]; ++i) {
     float out = 0.0f;
     net->predict(x.as<float>() + i * x.shape[1], &out);

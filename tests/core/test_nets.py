@@ -10,6 +10,8 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from safetensors.numpy import load_file  # noqa: E402
+
 from agpt.core import load_adaptation, load_initial_grasp  # noqa: E402
 from agpt.learning.export import export_adaptation, export_initial_grasp  # noqa: E402
 from agpt.learning.nets import (  # noqa: E402
@@ -39,17 +41,21 @@ def _close(a: float | np.ndarray, b: float | np.ndarray, tol: float = TOL) -> No
     assert err.max() <= tol, f"max relative error {err.max():.2e}"
 
 
-@pytest.mark.parametrize("activation", ["relu", "tanh", "gelu", "silu", "sigmoid"])
-def test_mlp_matches_torch(tmp_path: Path, activation: str) -> None:
+@pytest.mark.parametrize(
+    ("activation", "skip"),
+    [("relu", -1), ("tanh", -1), ("gelu", -1), ("silu", -1), ("sigmoid", -1), ("relu", 32)],
+)
+def test_mlp_matches_torch(tmp_path: Path, activation: str, skip: int) -> None:
     torch.manual_seed(0)
     net = InitialGraspMlp(
-        MlpConfig(d_in=33, hidden=(64, 32), d_out=2, activation=activation)
+        MlpConfig(d_in=33, hidden=(64, 32), d_out=2, activation=activation, skip_input=skip)
     ).eval()
     _randomise(net, 1)
     net.set_normalisation(torch.rand(33) * 100, torch.rand(33) * 50 + 1, [400.0, -3.0], [50.0, 2.0])
     path = export_initial_grasp(
         net, tmp_path / "g.safetensors", features=[f"f{i}" for i in range(33)]
     )
+    assert ("output.skip" in load_file(str(path))) == (skip >= 0)  # no skip: no tensor
     core = load_initial_grasp(path)
     x = np.random.default_rng(0).uniform(0, 300, size=(64, 33)).astype(np.float32)
     with torch.no_grad():
@@ -127,6 +133,16 @@ def test_forward_uses_only_the_receptive_field(tmp_path: Path) -> None:
     assert core.forward(long) == pytest.approx(core.forward(tail), abs=0, rel=0)
     with torch.no_grad():
         _close(core.forward(long), float(net.forward_last(torch.from_numpy(long)[None])[0]))
+
+
+@pytest.mark.parametrize("cfg", CONFIGS, ids=["default", "small", "deep-noalibi"])
+@pytest.mark.parametrize("steps", [3, 32, 50])
+def test_forward_last_equals_the_full_forward(cfg: AttentionConfig, steps: int) -> None:
+    """Training's receptive-field-only forward_last is the full forward's last step."""
+    net = _policy(cfg, seed=6)
+    x = torch.from_numpy(np.random.default_rng(3).normal(size=(5, steps, cfg.d_in)) * 3).float()
+    with torch.no_grad():
+        _close(net.forward_last(x).numpy(), net(x)[:, -1].numpy(), 1e-6)
 
 
 def test_reset_restarts_the_stream(tmp_path: Path) -> None:

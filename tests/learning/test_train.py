@@ -82,12 +82,14 @@ def test_train_all_exports_and_core_reproduces(tiny: Path, tmp_path: Path) -> No
     from agpt.learning.nets import AttentionConfig, AttentionPolicyNet, InitialGraspMlp, MlpConfig
 
     g_t = load_file(str(out / "initial_grasp.safetensors"))
-    net = InitialGraspMlp(MlpConfig(d_in=33, hidden=(64, 64))).eval()
+    assert "output.skip" in g_t  # the default: the squeeze past the contact opening
+    net = InitialGraspMlp(MlpConfig(d_in=33, hidden=(64, 64), skip_input=32)).eval()
     names = {
         "input.mean": "in_mean",
         "input.scale": "in_scale",
         "output.mean": "out_mean",
         "output.scale": "out_scale",
+        "output.skip": "out_skip",
     }
     net.load_state_dict({names.get(k, k): torch.from_numpy(v) for k, v in g_t.items()})
     with torch.no_grad():

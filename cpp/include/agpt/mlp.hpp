@@ -16,7 +16,9 @@ struct DenseLayer {
 };
 
 /// Stack of dense layers with input standardisation and output de-standardisation:
-/// y = out_mean + out_scale * net((x - in_mean) / in_scale).
+/// y = out_mean + out_scale * net((x - in_mean) / in_scale) [+ skip x].
+/// The optional linear skip (tensor output.skip [out, in], raw units) lets the initial grasp
+/// predict the squeeze past the contact opening: a = theta + net(...).
 /// Not thread-safe (own workspace). Real-time: predict() allocates nothing.
 class Mlp {
  public:
@@ -24,9 +26,14 @@ class Mlp {
       Eigen::VectorXf out_mean, Eigen::VectorXf out_scale);
 
   /// From tensors layers.{i}.weight / layers.{i}.bias (i = 0..n-1, consecutive), input.mean,
-  /// input.scale, output.mean, output.scale, and metadata agpt.mlp.activations ("relu,relu,identity").
+  /// input.scale, output.mean, output.scale, optional output.skip [out, in], and metadata
+  /// agpt.mlp.activations ("relu,relu,identity").
   static std::shared_ptr<Mlp> from_tensors(const TensorDict& t, const Metadata& meta,
                                            const std::string& prefix = "layers");
+
+  /// Adds y += skip x after the de-standardisation; skip is [out_dim(), in_dim()], finite.
+  void set_skip(MatrixXfR skip);
+  bool has_skip() const { return skip_.size() != 0; }
 
   /// Real-time. x[in_dim()] -> y[out_dim()]; x must be finite (not checked here).
   void predict(const float* x, float* y) const;
@@ -41,6 +48,7 @@ class Mlp {
  private:
   std::vector<DenseLayer> layers_;
   Eigen::VectorXf in_mean_, in_inv_scale_, out_mean_, out_scale_;
+  MatrixXfR skip_;  // empty = no skip
   mutable Eigen::VectorXf z_, buf_a_, buf_b_;  // workspaces sized to the widest layer
 };
 
