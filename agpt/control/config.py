@@ -31,13 +31,16 @@ class ControllerConfig:
     # Approach and closing.
     pregrasp_margin_mm: float = _f(15.0, 0.0, 70.0, "open this much wider than the object")
     approach_speed_mm_s: float = _f(150.0, 1.0, 1000.0, "arm speed towards the grasp pose")
-    close_speed: int = _f(400, 1, 1000, "finger speed while closing to contact (device units)")
+    close_speed: int = _f(250, 1, 1000, "finger speed while closing to contact (device units)")
     close_force: int = _f(40, 1, 1000, "force limit while closing, low so contact is gentle")
     # A fast touch of a thin wall overshoots: the fingers' momentum and the debounce ticks load
-    # the pads before contact is confirmed. So the last contact_zone_mm before the object's width
-    # (when the task gives it) and everything after the first touch close at contact_speed.
+    # the pads before contact is confirmed. So for an object with a crush limit (the task gives
+    # its squeeze limit), the last contact_zone_mm before its width (when the task gives it) and
+    # everything after the first touch close at contact_speed. Stiff objects keep the fast
+    # touch: their grip is 1-2 units of squeeze past contact, and the shipped initial grasp
+    # generator was trained on fast touches (a slow one left the perfume 3 in 20 seeds too loose).
     contact_speed: int = _f(80, 1, 1000, "finger speed for the final approach (device units)")
-    contact_zone_mm: float = _f(3.0, 0.0, 70.0, "slow down this far before the object's width")
+    contact_zone_mm: float = _f(2.0, 0.0, 70.0, "slow down this far before the object's width")
     contact_counts: float = _f(150.0, 1.0, 1e6, "calibrated counts summed on a pad = contact")
     contact_ticks: int = _f(2, 1, 1000, "both pads above contact_counts this many ticks")
     # Initial grasp.

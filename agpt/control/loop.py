@@ -123,6 +123,8 @@ class Controller:
         self.out = np.zeros(TickEngine.OUT_SIZE)
         gripper = backend.gripper
         self.fsm.stroke_mm = float(gripper.stroke_mm)
+        # The object has a crush limit: touch it gently (ControllerConfig.contact_speed).
+        self._gentle_touch = max_squeeze_mm is not None
         if max_squeeze_mm is not None:
             # The object's own limit (e.g. its crush force over its wall stiffness), never more
             # than the configured one.
@@ -276,6 +278,7 @@ class Controller:
         st = fsm.state
         if (
             st is State.CLOSING
+            and self._gentle_touch
             and sp.speed != cfg.contact_speed
             and (i.touched or 0.0 <= fsm.measured_opening <= fsm.slow_opening)
         ):

@@ -237,11 +237,14 @@ def export_stability(
     metrics: Mapping[str, Any] | None = None,
     placeholder: bool = False,
     extra: Mapping[str, str] | None = None,
+    log1p_scale: npt.ArrayLike | None = None,
 ) -> Path:
     """Write a stability model: density mode (one mixture) or ratio mode (stable and unstable).
 
     ``mean``/``scale`` standardise the raw feature vector before the mixtures (identity when not
-    given); the mixtures must have been fitted on standardised features."""
+    given); the mixtures must have been fitted on standardised features. ``log1p_scale`` [d]
+    (optional) compresses features first: x <- log1p(max(x, 0) / c) where c > 0, unchanged
+    where c = 0 (tensor ``input.log1p_scale``)."""
     w, mu, pc = gmm_full_parameters(stable_gmm)
     d = mu.shape[1]
     tensors: dict[str, np.ndarray] = {
@@ -253,6 +256,12 @@ def export_stability(
     }
     if tensors["input.mean"].shape != (d,) or tensors["input.scale"].shape != (d,):
         raise ValueError(f"mean/scale must have shape ({d},)")
+    if log1p_scale is not None:
+        c = np.asarray(log1p_scale, dtype=np.float64)
+        if c.shape != (d,) or not np.isfinite(c).all() or (c < 0).any():
+            raise ValueError(f"log1p_scale must have shape ({d},) with finite entries >= 0")
+        if c.any():
+            tensors["input.log1p_scale"] = c
     mode = "density"
     if unstable_gmm is not None:
         uw, umu, upc = gmm_full_parameters(unstable_gmm)

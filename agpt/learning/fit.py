@@ -57,6 +57,10 @@ class StabilityTrainConfig:
     #: sim.* columns, so simulated data only).
     negatives: str = "paper"
     slip_mm_s: float = 1.0
+    #: "log1p": compress the taxel pressures, log1p(max(S, 0) / c), before the mixtures (see
+    #: agpt.learning.stability); "none": the paper's raw features.
+    compress: str = "log1p"
+    compress_factor: float = 0.5
 
 
 @dataclass
@@ -259,6 +263,8 @@ def fit_adaptation(
 def fit_stability(x: F64, y: np.ndarray, groups: np.ndarray, cfg: StabilityTrainConfig) -> Any:
     from agpt.learning.stability import StabilityEstimator
 
+    if cfg.compress not in ("log1p", "none"):
+        raise ValueError(f"stability.compress={cfg.compress!r}: expected log1p or none")
     est = StabilityEstimator(
         mode=cfg.mode,  # type: ignore[arg-type]
         n_components=cfg.n_components,
@@ -266,8 +272,23 @@ def fit_stability(x: F64, y: np.ndarray, groups: np.ndarray, cfg: StabilityTrain
         init_params=cfg.init_params,
         reg_covar=cfg.reg_covar,
         random_state=cfg.seed,
+        compress_columns=pressure_columns(x.shape[1]) if cfg.compress == "log1p" else (),
+        compress_factor=cfg.compress_factor,
     )
     return est.fit(x, y, groups=groups)
+
+
+def pressure_columns(d: int) -> tuple[int, ...]:
+    """The taxel columns of a stability vector laid out as agpt.layout.STABILITY_FEATURES."""
+    from agpt.layout import STABILITY_FEATURES, TAXELS
+
+    if d != len(STABILITY_FEATURES):
+        raise ValueError(
+            f"stability.compress=log1p needs the {len(STABILITY_FEATURES)}-feature layout to "
+            f"find the taxels, got d={d}; pass StabilityEstimator(compress_columns=...) instead"
+        )
+    names = set(TAXELS)
+    return tuple(i for i, n in enumerate(STABILITY_FEATURES) if n in names)
 
 
 def random_forest_auc(

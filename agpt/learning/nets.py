@@ -200,7 +200,8 @@ class CausalSelfAttention(nn.Module):
         else:  # queries only where outputs are wanted; keys and values everywhere
             w, b = self.qkv.weight, self.qkv.bias
             q = nn.functional.linear(x[:, t - n_q :], w[:dm], b[:dm])
-            k, v = nn.functional.linear(x, w[dm:], b[dm:]).split(dm, dim=-1)
+            kv = nn.functional.linear(x, w[dm:], b[dm:])
+            k, v = kv[..., :dm], kv[..., dm:]
         q = q.reshape(bsz, n_q, h, dh).transpose(1, 2)
         k = k.reshape(bsz, t, h, dh).transpose(1, 2)
         v = v.reshape(bsz, t, h, dh).transpose(1, 2)
@@ -266,7 +267,9 @@ class AttentionPolicyNet(_Scaled):
         c = self.config
         t = x.shape[1]
         rf = min(t, c.receptive_field)
-        n_q = [min(t, (c.n_blocks - 1 - b) * (c.window - 1) + 1) for b in range(c.n_blocks)]
+        n_q: list[int | None] = [
+            min(t, (c.n_blocks - 1 - b) * (c.window - 1) + 1) for b in range(c.n_blocks)
+        ]
         return self._run(x[:, t - rf :], n_q)[:, -1]
 
     def _run(self, x: torch.Tensor, n_q: list[int | None]) -> torch.Tensor:

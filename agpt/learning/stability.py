@@ -10,7 +10,15 @@ Two forms, both scored by the C++ core after :meth:`StabilityEstimator.save`:
   log-likelihood ratio. On real tactile data the one-class density alone scored at chance while the
   ratio reached about 0.9 ROC AUC (DESIGN §4), so ``mode="auto"`` picks by validation AUC.
 
-Works for any feature dimension: nothing here assumes d = 40 or our sensor.
+Heavy-tailed features (tactile pressures: a median of a few tens of counts, a 99th percentile in
+the hundreds) can be compressed first, x <- log1p(max(x, 0) / c) with c = ``compress_factor`` x
+the median positive training value of those columns (``compress_columns``; the file's
+``input.log1p_scale``, applied by the core). Without it a Gaussian on the raw values is shaped by
+the few large readings: on our held-out objects it lifted the one-class density's ROC AUC from
+0.72 to about 0.9, above a random forest on the raw features.
+
+Works for any feature dimension: nothing here assumes d = 40 or our sensor (the pressure
+columns are passed in).
 """
 
 from __future__ import annotations
@@ -49,9 +57,14 @@ class StabilityEstimator:
     reg_covar: float = 1e-3  # on standardised features; keeps covariances well conditioned
     n_splits: int = 3  # validation folds for mode="auto"
     random_state: int = 0
+    #: Columns compressed with log1p(max(x, 0) / c) before standardising (e.g. the taxels);
+    #: empty = none (the paper's raw features).
+    compress_columns: tuple[int, ...] = ()
+    compress_factor: float = 0.5  # c = this x the median positive value of those columns
 
     # Fitted state.
     mode_: Literal["density", "ratio"] | None = field(default=None, init=False)
+    log1p_scale_: np.ndarray | None = field(default=None, init=False)  # c per column, 0 = raw
     mean_: np.ndarray | None = field(default=None, init=False)
     scale_: np.ndarray | None = field(default=None, init=False)
     stable_: Any = field(default=None, init=False)
@@ -98,19 +111,43 @@ class StabilityEstimator:
         self.threshold_ = self.threshold_choice_.threshold
         return self
 
+    def _compress(self, X: np.ndarray) -> np.ndarray:
+        c = self.log1p_scale_
+        if c is None or not c.any():
+            return X
+        on = c > 0
+        out = X.copy()
+        out[:, on] = np.log1p(np.maximum(X[:, on], 0.0) / c[on])
+        return out
+
     def _standardise(self, X: np.ndarray) -> np.ndarray:
         assert self.mean_ is not None and self.scale_ is not None
-        out: np.ndarray = (X - self.mean_) / self.scale_
+        out: np.ndarray = (self._compress(X) - self.mean_) / self.scale_
         return out
 
     def _fit_mixtures(self, X: np.ndarray, y: np.ndarray, mode: str) -> None:
         from sklearn.mixture import GaussianMixture
 
+        d = X.shape[1]
+        cols = np.asarray(self.compress_columns, dtype=np.int64)
+        if cols.size and (cols.min() < 0 or cols.max() >= d):
+            raise ValueError(f"compress_columns {self.compress_columns} out of range for d={d}")
+        if cols.size and not self.compress_factor > 0:
+            raise ValueError(f"compress_factor={self.compress_factor}: must be positive")
+        self.log1p_scale_ = np.zeros(d)
+        if cols.size:
+            vals = X[:, cols]
+            pos = vals[vals > 0]
+            # One scale for all compressed columns: a dead taxel cannot give a zero divisor.
+            self.log1p_scale_[cols] = self.compress_factor * (
+                float(np.median(pos)) if pos.size else 1.0
+            )
+        X = self._compress(X)
         self.mean_ = X.mean(axis=0)
         std = X.std(axis=0)
         # A constant feature (a dead taxel) gets scale 1 instead of a division by zero.
         self.scale_ = np.where(std > 1e-9 * max(1.0, float(np.abs(X).max())), std, 1.0)
-        Z = self._standardise(X)
+        Z = (X - self.mean_) / self.scale_
 
         def gmm(data: np.ndarray) -> Any:
             m = GaussianMixture(
@@ -153,6 +190,8 @@ class StabilityEstimator:
                 covariance_type=self.covariance_type,
                 reg_covar=self.reg_covar,
                 random_state=self.random_state,
+                compress_columns=self.compress_columns,
+                compress_factor=self.compress_factor,
             )
             fold.mode_ = mode  # type: ignore[assignment]
             fold._fit_mixtures(X[train], y[train], mode)
@@ -261,6 +300,7 @@ class StabilityEstimator:
             data_sha=data_sha,
             metrics=all_metrics,
             extra=extra,
+            log1p_scale=self.log1p_scale_,
         )
 
 

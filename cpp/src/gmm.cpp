@@ -2,6 +2,7 @@
 
 #include <Eigen/Cholesky>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <string>
@@ -168,14 +169,41 @@ std::shared_ptr<StabilityScorer> StabilityScorer::from_tensors(const TensorDict&
   }
   const Tensor& mean = require_tensor(t, "input.mean", DType::F64, {d});
   const Tensor& scale = require_tensor(t, "input.scale", DType::F64, {d});
-  return std::make_shared<StabilityScorer>(
+  auto scorer = std::make_shared<StabilityScorer>(
       Eigen::Map<const Eigen::VectorXd>(mean.as<double>(), d),
       Eigen::Map<const Eigen::VectorXd>(scale.as<double>(), d), std::move(stable),
       std::move(unstable), threshold);
+  if (t.count("input.log1p_scale")) {
+    const Tensor& c = require_tensor(t, "input.log1p_scale", DType::F64, {d});
+    scorer->set_compression(Eigen::Map<const Eigen::VectorXd>(c.as<double>(), d));
+  }
+  return scorer;
+}
+
+void StabilityScorer::set_compression(const Eigen::VectorXd& c) {
+  if (c.size() != mean_.size()) {
+    throw ModelError("stability scorer: input.log1p_scale has " + std::to_string(c.size()) +
+                     " entries, expected " + std::to_string(mean_.size()));
+  }
+  compressed_.clear();
+  inv_compress_ = Eigen::VectorXd::Zero(c.size());
+  for (Eigen::Index i = 0; i < c.size(); ++i) {
+    if (!std::isfinite(c[i]) || c[i] < 0.0) {
+      throw ModelError("stability scorer: input.log1p_scale[" + std::to_string(i) +
+                       "] must be finite and >= 0 (0 = not compressed), got " +
+                       std::to_string(c[i]));
+    }
+    if (c[i] > 0.0) {
+      compressed_.push_back(static_cast<int>(i));
+      inv_compress_[i] = 1.0 / c[i];
+    }
+  }
 }
 
 double StabilityScorer::score(const double* x) const {
-  z_ = (Eigen::Map<const Eigen::VectorXd>(x, mean_.size()) - mean_).cwiseProduct(inv_scale_);
+  z_ = Eigen::Map<const Eigen::VectorXd>(x, mean_.size());
+  for (const int i : compressed_) z_[i] = std::log1p(std::max(z_[i], 0.0) * inv_compress_[i]);
+  z_ = (z_ - mean_).cwiseProduct(inv_scale_);
   double s = stable_.log_likelihood(z_.data());
   if (unstable_) s -= unstable_->log_likelihood(z_.data());
   return s;

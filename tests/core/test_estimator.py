@@ -84,3 +84,65 @@ def test_nan_rows_are_refused_and_nothing_is_written(tmp_path: Path) -> None:
     with pytest.raises(RuntimeError, match="not fitted"):
         est.save(tmp_path / "x.safetensors")
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("mode", ["density", "ratio"])
+def test_compressed_columns_score_the_same_in_core(tmp_path: Path, mode: str) -> None:
+    """log1p compression of chosen columns: stored as input.log1p_scale, applied by the core."""
+    X, y, groups = _data(12)
+    rng = np.random.default_rng(4)
+    X[:, :6] = rng.lognormal(3.0, 1.2, size=(len(y), 6)) * np.where(y[:, None] == 1, 1.0, 3.0)
+    X[:3, :6] = -5.0  # calibrated pressure can dip below zero: clamped to 0 before the log
+    est = StabilityEstimator(mode=mode, compress_columns=tuple(range(6))).fit(X, y, groups=groups)  # type: ignore[arg-type]
+    assert est.log1p_scale_ is not None
+    assert (est.log1p_scale_[:6] > 0).all() and not est.log1p_scale_[6:].any()
+    positive = X[:, :6][X[:, :6] > 0]
+    assert est.log1p_scale_[0] == pytest.approx(0.5 * np.median(positive))
+    core = load_stability(est.save(tmp_path / "s.safetensors"))
+    assert_rel_close(core.score_batch(np.ascontiguousarray(X)), est.score(X), 1e-9)
+
+
+def test_compression_helps_on_heavy_tailed_features() -> None:
+    """The reason for the option: on log-normal 'pressures' the one-class density ranks better."""
+    rng = np.random.default_rng(5)
+    n = 1200
+    y = (rng.uniform(size=n) < 0.7).astype(int)
+    X = rng.lognormal(np.where(y[:, None] == 1, 3.0, 2.2), 1.0, size=(n, 8))
+    groups = rng.integers(0, 6, size=n)
+    auc = {}
+    for cols in ((), tuple(range(8))):
+        est = StabilityEstimator(mode="density", compress_columns=cols).fit(X, y, groups=groups)
+        s = est.score(X)
+        auc[cols] = (s[y == 1][:, None] > s[y == 0][None, :]).mean()
+    assert auc[tuple(range(8))] > auc[()] + 0.02, auc
+
+
+def test_bad_compression_settings_are_refused() -> None:
+    X, y, groups = _data(5)
+    with pytest.raises(ValueError, match="compress_columns"):
+        StabilityEstimator(compress_columns=(7,)).fit(X, y, groups=groups)
+    with pytest.raises(ValueError, match="compress_factor"):
+        StabilityEstimator(compress_columns=(0,), compress_factor=0.0).fit(X, y, groups=groups)
+
+
+def test_a_file_with_a_bad_compression_tensor_is_refused(tmp_path: Path) -> None:
+    from safetensors.numpy import load_file, save_file
+
+    from agpt.core import ModelError
+    from agpt.core.models import read_metadata
+
+    X, y, _ = _data(5)
+    path = (
+        StabilityEstimator(mode="density", compress_columns=(0, 1))
+        .fit(X, y)
+        .save(tmp_path / "s.safetensors")
+    )
+    tensors, meta = load_file(str(path)), read_metadata(path)
+    for bad, pattern in (
+        (np.array([1.0, -1.0, 0, 0, 0]), "must be finite and >= 0"),
+        (np.ones(4), "input.log1p_scale"),
+    ):
+        tensors["input.log1p_scale"] = bad
+        save_file(tensors, str(path), metadata=meta)
+        with pytest.raises(ModelError, match=pattern):
+            load_stability(path)

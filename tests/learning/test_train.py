@@ -71,7 +71,12 @@ def test_train_all_exports_and_core_reproduces(tiny: Path, tmp_path: Path) -> No
         g.precisions_cholesky_ = t[f"{prefix}.precisions_cholesky"]
         return g
 
-    z = (sets.stab_x - t["input.mean"]) / t["input.scale"]
+    # The file compresses the taxels (input.log1p_scale) before it standardises.
+    c = t["input.log1p_scale"]
+    assert (c[:32] > 0).all() and not c[32:].any()
+    x = sets.stab_x.copy()
+    x[:, :32] = np.log1p(np.maximum(x[:, :32], 0.0) / c[:32])
+    z = (x - t["input.mean"]) / t["input.scale"]
     ref = gmm("stable").score_samples(z)
     if stab.mode == "ratio":
         ref = ref - gmm("unstable").score_samples(z)

@@ -4,6 +4,7 @@
 #include "agpt/common.hpp"
 
 #include <memory>
+#include <vector>
 
 namespace agpt {
 
@@ -52,8 +53,14 @@ class StabilityScorer {
                   std::unique_ptr<GmmScorer> unstable, double threshold);
 
   /// Builds from the tensors of a stability file: input.mean, input.scale, stable.{weights,
-  /// means, precisions_cholesky} and, in ratio mode, unstable.{...}.
+  /// means, precisions_cholesky}, in ratio mode unstable.{...}, and optionally
+  /// input.log1p_scale [d] (see set_compression).
   static std::shared_ptr<StabilityScorer> from_tensors(const TensorDict& t, const Metadata& meta);
+
+  /// Compress heavy-tailed features before the standardisation: x_i <- log1p(max(x_i, 0) / c_i)
+  /// where c_i > 0; c_i = 0 leaves feature i as it is. Tactile pressures span two decades and
+  /// a Gaussian on the raw values is dominated by the few large readings.
+  void set_compression(const Eigen::VectorXd& c);
 
   /// Real-time. Higher = more stable. x[dim()] must be finite (not checked here).
   double score(const double* x) const;
@@ -65,6 +72,8 @@ class StabilityScorer {
  private:
   Eigen::VectorXd mean_;
   Eigen::VectorXd inv_scale_;
+  std::vector<int> compressed_;       // features that get log1p(max(x, 0) / c)
+  Eigen::VectorXd inv_compress_;      // 1 / c per feature (0 where not compressed)
   GmmScorer stable_;
   std::unique_ptr<GmmScorer> unstable_;
   double threshold_;
