@@ -34,12 +34,15 @@ class ControllerConfig:
     close_speed: int = _f(250, 1, 1000, "finger speed while closing to contact (device units)")
     close_force: int = _f(40, 1, 1000, "force limit while closing, low so contact is gentle")
     # A fast touch of a thin wall overshoots: the fingers' momentum and the debounce ticks load
-    # the pads before contact is confirmed. So for an object with a crush limit (the task gives
-    # its squeeze limit), the last contact_zone_mm before its width (when the task gives it) and
-    # everything after the first touch close at contact_speed. Stiff objects keep the fast
-    # touch: their grip is 1-2 units of squeeze past contact, and the shipped initial grasp
-    # generator was trained on fast touches (a slow one left the perfume 3 in 20 seeds too loose).
-    contact_speed: int = _f(80, 1, 1000, "finger speed for the final approach (device units)")
+    # the pads before contact is confirmed, and the jump to force_cap at INITIAL_GRASP adds a
+    # squeeze transient on top (tea can, 1.15 N crush force: 20 of 20 seeds crushed at
+    # close_speed 1000). So for an object with a crush limit (the task gives its squeeze limit),
+    # the last contact_zone_mm before its width and everything after the first touch move at no
+    # more than contact_speed. Not slower by default: the shipped initial grasp generator asks for
+    # about the contact opening, so the grip of light objects comes from the touch itself; a
+    # gentler touch (80) left the pill box and the mouthwash too loose to lift (14-30 g held of
+    # 62 / 53 g). See docs/controller.md.
+    contact_speed: int = _f(250, 1, 1000, "finger speed for the final approach (device units)")
     contact_zone_mm: float = _f(2.0, 0.0, 70.0, "slow down this far before the object's width")
     contact_counts: float = _f(150.0, 1.0, 1e6, "calibrated counts summed on a pad = contact")
     contact_ticks: int = _f(2, 1, 1000, "both pads above contact_counts this many ticks")

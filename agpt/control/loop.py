@@ -279,7 +279,7 @@ class Controller:
         if (
             st is State.CLOSING
             and self._gentle_touch
-            and sp.speed != cfg.contact_speed
+            and sp.speed > cfg.contact_speed
             and (i.touched or 0.0 <= fsm.measured_opening <= fsm.slow_opening)
         ):
             # Final approach: touch the object slowly (see ControllerConfig.contact_speed).

@@ -41,6 +41,11 @@ class GraspTrainConfig:
     val_fraction: float = 0.2
     seed: int = 0
     skip_opening: bool = True  # a = theta + net(S, theta); theta is the last input column
+    #: Training inputs: "contact" = the ticks around where the controller's contact guard fires
+    #: in each demonstration (what the controller feeds the generator); "segment" = the
+    #: dataset's points spread over contact .. stable hold.
+    inputs: str = "contact"
+    contact_window: int = 2  # ticks either side of the contact tick ("contact" inputs)
 
 
 @dataclass

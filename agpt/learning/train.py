@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from agpt.layout import N_TAXELS
 from agpt.learning.fit import (
     AdaptTrainConfig,
     GraspTrainConfig,
@@ -144,6 +145,8 @@ def load_sets(
     window_steps: int,
     negatives: str = "paper",
     slip_mm_s: float = 1.0,
+    grasp_inputs: str = "contact",
+    contact_window: int = 2,
 ) -> Sets:
     from agpt.data.dataset import DatasetError, load_set
 
@@ -173,8 +176,18 @@ def load_sets(
     t, e, f = rows("initial_grasp")
     gy = t.column("label.target_opening").to_numpy().astype(np.float64)
     keep = gy >= 0
-    gx = pick(feats.grasp, e[keep], f[keep], "initial_grasp")
-    grasp = (gx, gy[keep], obj(e[keep]), e[keep])
+    if grasp_inputs == "contact":
+        grasp = contact_rows(feats, e[keep], f[keep], gy[keep], contact_window)
+        if not len(grasp[1]):
+            raise TrainingDataError(
+                f"{data_dir / 'initial_grasp'}: no episode reaches the controller's contact "
+                "condition (both pads above contact_counts): check the tactile calibration"
+            )
+    elif grasp_inputs == "segment":
+        gx = pick(feats.grasp, e[keep], f[keep], "initial_grasp")
+        grasp = (gx, gy[keep], obj(e[keep]), e[keep])
+    else:
+        raise TrainingDataError(f"grasp.inputs={grasp_inputs!r}: expected contact or segment")
 
     t, e, f = rows("stability")
     sy = t.column("label.stable").to_numpy().astype(np.int64)
@@ -208,6 +221,62 @@ def load_sets(
         ]
     )
     return Sets(*grasp, *stab, windows, ay[keep], obj(e[keep]), e[keep])
+
+
+def contact_tick(grasp_x: np.ndarray, start: int, counts: float, ticks: int) -> int | None:
+    """The tick at which the controller's contact guard fires in an episode (``None``: never).
+
+    The same rule as the controller (agpt.control.guards.contact on the loop's contact run):
+    both pads' summed calibrated counts above ``counts`` for ``ticks`` consecutive ticks, here
+    searched from ``start`` (the demonstration's first touch) on. ``grasp_x`` [n, 33] holds the
+    initial grasp inputs (S, theta) per tick."""
+    pads = grasp_x[:, :N_TAXELS].reshape(len(grasp_x), 2, -1).sum(axis=2)
+    run = 0
+    for k in range(max(0, start), len(grasp_x)):
+        run = run + 1 if pads[k].min() > counts else 0
+        if run >= ticks:
+            return k
+    return None
+
+
+def contact_rows(
+    feats: EpisodeFeatures,
+    eps: np.ndarray,
+    frames: np.ndarray,
+    target: np.ndarray,
+    window: int,
+) -> tuple[F32, F64, np.ndarray, np.ndarray]:
+    """Initial grasp rows at the state the controller shows the generator: per episode, the
+    ticks within ``window`` of where its contact guard fires, labelled with that episode's
+    stable opening. (The dataset's points spread over the whole squeeze, states the controller
+    never asks about; trained on them the generator missed stiff objects by a few units.)"""
+    from agpt.control.config import ControllerConfig
+
+    cc = ControllerConfig()
+    first: dict[int, tuple[int, float]] = {}
+    for e_, f_, y_ in zip(eps.tolist(), frames.tolist(), target.tolist(), strict=True):
+        if e_ not in first or f_ < first[e_][0]:
+            first[e_] = (f_, y_)
+    xs, ys, objs, groups = [], [], [], []
+    for e_, (f0, y_) in sorted(first.items()):
+        g = feats.grasp[e_]
+        k = contact_tick(g, f0, cc.contact_counts, cc.contact_ticks)
+        if k is None:
+            continue
+        lo, hi = max(f0, k - window), min(len(g) - 1, k + window)
+        xs.append(g[lo : hi + 1])
+        n = hi - lo + 1
+        ys.append(np.full(n, y_))
+        objs.append(np.full(n, feats.objects.get(e_, "?"), dtype=object))
+        groups.append(np.full(n, e_))
+    if not xs:
+        return (np.zeros((0, 33), np.float32), np.zeros(0), np.zeros(0, object), np.zeros(0, int))
+    return (
+        np.concatenate(xs).astype(np.float32),
+        np.concatenate(ys).astype(np.float64),
+        np.concatenate(objs).astype(str),
+        np.concatenate(groups),
+    )
 
 
 # -- training ------------------------------------------------------------------------------------
@@ -251,7 +320,16 @@ def train_all(
     t_all = time.perf_counter()
     feats = load_episode_features(data_dir, cfg.calibration_ticks)
     sc = cfg.stability
-    sets = load_sets(data_dir, feats, cfg.adaptation.window_steps, sc.negatives, sc.slip_mm_s)
+    gc = cfg.grasp
+    sets = load_sets(
+        data_dir,
+        feats,
+        cfg.adaptation.window_steps,
+        sc.negatives,
+        sc.slip_mm_s,
+        gc.inputs,
+        gc.contact_window,
+    )
     val_objs = choose_val_objects(list(feats.objects.values()), cfg.val_objects, cfg.seed)
     report: dict[str, Any] = {
         "data": str(data_dir),
@@ -267,7 +345,15 @@ def train_all(
     test = None
     if test_dir is not None:
         tf = load_episode_features(test_dir, cfg.calibration_ticks)
-        test = load_sets(test_dir, tf, cfg.adaptation.window_steps, sc.negatives, sc.slip_mm_s)
+        test = load_sets(
+            test_dir,
+            tf,
+            cfg.adaptation.window_steps,
+            sc.negatives,
+            sc.slip_mm_s,
+            gc.inputs,
+            gc.contact_window,
+        )
         report["test_objects"] = sorted(set(tf.objects.values()))
 
     # Initial grasp: validation = held-out objects (the groups given to the fit are episodes,

@@ -181,6 +181,18 @@ def test_lose(src: State) -> None:
     assert not m.setpoint.adapting
 
 
+@covers("grounded")
+@pytest.mark.parametrize("src", sources("grounded"))
+def test_grounded(src: State) -> None:
+    need = CFG.ticks(CFG.unloaded_s)
+    m = machine_in(src, unloaded_run=need - 1, stable_run=0)
+    m.setpoint.adapting = src is State.ADAPT
+    assert m.evaluate() is None
+    m.inputs.unloaded_run = need
+    fire(m, State.IDLE, "grounded")
+    assert not m.setpoint.adapting
+
+
 @covers("release")
 @pytest.mark.parametrize("src", sources("release"))
 def test_release(src: State) -> None:

@@ -157,3 +157,16 @@ def test_slipping_negatives_option(tiny: Path, tmp_path: Path) -> None:
     assert 0 < (slipping.stab_y == 0).sum() < (paper.stab_y == 0).sum()
     with pytest.raises(TrainingDataError, match="expected paper or slipping"):
         load_sets(tiny, feats, 32, negatives="maybe")
+
+
+def test_contact_tick_is_the_controllers_contact_rule() -> None:
+    from agpt.learning.train import contact_tick
+
+    g = np.zeros((12, 33), np.float32)
+    g[3:, :16] = 20.0  # pad 0 over 150 counts (16 x 20) from tick 3 ...
+    g[5, 16:32] = 20.0  # ... pad 1 for one tick only (a run of 1 resets) ...
+    g[7:, 16:32] = 20.0  # ... then from tick 7: both pads from 7, the second tick is 8
+    assert contact_tick(g, 0, 150.0, 2) == 8
+    assert contact_tick(g, 0, 150.0, 1) == 5
+    assert contact_tick(g, 9, 150.0, 2) == 10
+    assert contact_tick(g, 0, 1000.0, 2) is None
