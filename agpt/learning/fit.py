@@ -66,6 +66,9 @@ class StabilityTrainConfig:
     #: agpt.learning.stability); "none": the paper's raw features.
     compress: str = "log1p"
     compress_factor: float = 0.5
+    #: Density mode: use the paper's [a, b] only if its best ROC point reaches this fraction of
+    #: the unconstrained best Youden J (see StabilityEstimator.range_min_j).
+    range_min_j: float = 0.5
 
 
 @dataclass
@@ -279,6 +282,7 @@ def fit_stability(x: F64, y: np.ndarray, groups: np.ndarray, cfg: StabilityTrain
         random_state=cfg.seed,
         compress_columns=pressure_columns(x.shape[1]) if cfg.compress == "log1p" else (),
         compress_factor=cfg.compress_factor,
+        range_min_j=cfg.range_min_j,
     )
     return est.fit(x, y, groups=groups)
 

@@ -61,6 +61,9 @@ class StabilityEstimator:
     #: empty = none (the paper's raw features).
     compress_columns: tuple[int, ...] = ()
     compress_factor: float = 0.5  # c = this x the median positive value of those columns
+    #: Density mode: the paper's range [a, b] counts as degenerate when its best ROC point has
+    #: less than this fraction of the unconstrained best Youden J (0 = always take the range).
+    range_min_j: float = 0.5
 
     # Fitted state.
     mode_: Literal["density", "ratio"] | None = field(default=None, init=False)
@@ -215,18 +218,27 @@ class StabilityEstimator:
         inside = (thr >= lo) & (thr <= hi)
         if inside.any():
             idx = np.flatnonzero(inside)[int(np.argmax(j[inside]))]
-            return ThresholdChoice(float(thr[idx]), float(tpr[idx]), float(fpr[idx]), (lo, hi))
+            if j[idx] >= self.range_min_j * j[best]:
+                return ThresholdChoice(float(thr[idx]), float(tpr[idx]), float(fpr[idx]), (lo, hi))
+            # The range holds thresholds, but only poor ones (in high d it sits in the far tail
+            # of the stable scores: a controller would flag most stable grasps).
+            why = (
+                f"the best ROC point inside the paper's range [a, b] = [{lo:.3g}, {hi:.3g}] "
+                f"(TPR {tpr[idx]:.2f}, FPR {fpr[idx]:.2f}, Youden J {j[idx]:.2f}) is below "
+                f"{self.range_min_j:g} x the unconstrained optimum (J {j[best]:.2f})"
+            )
+        else:
+            why = (
+                f"no ROC threshold lies inside the paper's range [a, b] = [{lo:.3g}, {hi:.3g}] "
+                f"(log-likelihood; scores span [{scores.min():.3g}, {scores.max():.3g}])"
+            )
         return ThresholdChoice(
             float(thr[best]),
             float(tpr[best]),
             float(fpr[best]),
             (lo, hi),
             degenerate=True,
-            note=(
-                f"no ROC threshold lies inside the paper's range [a, b] = [{lo:.3g}, {hi:.3g}] "
-                f"(log-likelihood; scores span [{scores.min():.3g}, {scores.max():.3g}]): "
-                "used the unconstrained Youden-optimal threshold instead"
-            ),
+            note=why + ": used the unconstrained Youden-optimal threshold instead",
         )
 
     def paper_range(self) -> tuple[float, float]:
