@@ -28,14 +28,19 @@ def _pour(obj: str, adapt: bool) -> tuple[float, str]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("obj", ["wine_bottle", "milk_bottle"])
-@pytest.mark.xfail(
-    strict=True,
-    reason="known gap: with the shipped models the adaptive grasp holds at most 1.12x more intact "
-    "at 25 g/s (wine bottle: both hold it full, the initial grasp over-squeezes glass; milk "
-    "bottle: 160 g vs 143 g before the squeeze reaches the crush force). docs/report/report.md.",
-)
-def test_adaptation_holds_more_water(obj: str) -> None:
-    held_hold, _ = _pour(obj, adapt=False)
-    held_adapt, _ = _pour(obj, adapt=True)
-    assert held_adapt > held_hold * 1.2, (held_hold, held_adapt)
+def test_wine_bottle_adaptation_keeps_what_the_plain_grasp_drops() -> None:
+    """The wine bottle full weighs 1.85x its empty mass and the demonstrated grasp already holds
+    1.5-2x the empty minimum, so without adaptation it drops only near full (about 230 g of
+    240 g); adapted, it is held full. The gain is capped by the capacity, not by the grasp."""
+    held_hold, outcome_hold = _pour("wine_bottle", adapt=False)
+    held_adapt, outcome_adapt = _pour("wine_bottle", adapt=True)
+    assert outcome_hold == "dropped", (held_hold, outcome_hold)
+    assert outcome_adapt == "holding", (held_adapt, outcome_adapt)
+    assert held_adapt >= 239.0 > held_hold, (held_hold, held_adapt)
+
+
+@pytest.mark.slow
+def test_milk_bottle_adaptation_holds_more_water() -> None:
+    held_hold, _ = _pour("milk_bottle", adapt=False)
+    held_adapt, _ = _pour("milk_bottle", adapt=True)
+    assert held_adapt > held_hold * 1.5, (held_hold, held_adapt)
