@@ -69,6 +69,11 @@ class ControllerConfig:
     # pressure centroids move down the rows at the lift. When they sit *above* where they were
     # before the lift, the pads push the object down instead of carrying it: it slid onto a
     # support (the table) while the pads still touch it, which the "lost" guard cannot see.
+    # Off by default: a 0.6 N pull or press on a well-held bottle moves the centroid by about
+    # 0.1 mm too, and in a 10-minute hold (tools/bench_controller.py) it ended the hold as
+    # "grounded" with the bottle still carried. A false exit stops adaptation on a held object;
+    # a miss leaves HOLD on an object that rests on the table, which is the safer error.
+    grounded_cue: bool = _f(False, doc="end the hold when the pads stop carrying the object")
     taxel_pitch_mm: float = _f(5.0, 0.1, 50.0, "pad taxel spacing (4x4 at 5 mm: a 20 mm pad)")
     load_filter_s: float = _f(0.1, 0.001, 10.0, "time constant of the centroid filter")
     unloaded_shift_mm: float = _f(0.05, 0.0, 10.0, "centroid this far above its pre-lift place")

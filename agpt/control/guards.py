@@ -48,7 +48,7 @@ def object_lost(i: TickInputs, c: ControllerConfig) -> bool:
 
 
 def object_unloaded(i: TickInputs, c: ControllerConfig) -> bool:
-    return i.unloaded_run >= c.ticks(c.unloaded_s)
+    return c.grounded_cue and i.unloaded_run >= c.ticks(c.unloaded_s)
 
 
 def release_requested(i: TickInputs, c: ControllerConfig) -> bool:

@@ -59,7 +59,7 @@ def test_slide_down_onto_the_table_is_seen_by_the_pads() -> None:
         pytest.skip("needs the shipped models (the grasp must hold until the pull)")
     pull = Push("pull", start_s=1.0, duration_s=3.0, force_n=12.0, profile="ramp", rise_s=2.0)
     ep = SimEpisode("wine_bottle", seed=0, duration_s=6.0, disturbances=[pull])
-    ctrl, s = run_sim_episode(ep, CFG.replace(adapt=False), engine)
+    ctrl, s = run_sim_episode(ep, CFG.replace(adapt=False, grounded_cue=True), engine)
     triggers = [t.trigger for t in s.transitions]
     # Before: the FSM stayed in HOLD with the bottle standing on the table (pads still on it).
     assert "grounded" in triggers and "lose" not in triggers, s.format()

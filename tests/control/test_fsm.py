@@ -185,7 +185,10 @@ def test_lose(src: State) -> None:
 @pytest.mark.parametrize("src", sources("grounded"))
 def test_grounded(src: State) -> None:
     need = CFG.ticks(CFG.unloaded_s)
+    off = machine_in(src, unloaded_run=need * 10, stable_run=0)
+    assert off.evaluate() is None  # the cue is opt-in (ControllerConfig.grounded_cue)
     m = machine_in(src, unloaded_run=need - 1, stable_run=0)
+    m.cfg = CFG.replace(grounded_cue=True)
     m.setpoint.adapting = src is State.ADAPT
     assert m.evaluate() is None
     m.inputs.unloaded_run = need
