@@ -135,7 +135,8 @@ def main() -> None:
     print(
         f"memory growth after the first minute: RSS {growth:+.1f} MiB, "
         f"Python blocks {blocks:+d}; "
-        f"{len(ctrl.fsm.history)} transitions, {ctrl.fsm.adapt_count} adaptations"
+        f"{len(ctrl.fsm.history)} transitions, {ctrl.fsm.adapt_count} adaptations, ended in "
+        f"{ctrl.state.value} (a run that lost the object times idle ticks at the end)"
     )
     print(f"wrote {args.out}")
 
