@@ -12,6 +12,7 @@ limit is visible in the log and the summary instead of hidden.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from agpt.control.config import ControllerConfig
@@ -78,7 +79,16 @@ class SafetyLayer:
         # A clamped set-point is pulled back too, so the policy's corrections do not wind up
         # beyond a limit the gripper will never be sent.
         sp.opening = opening
-        cmd.opening = round(opening)
+        if state is State.INITIAL_GRASP:
+            # The device takes whole units and on glass one unit is about 0.5 N: round the
+            # generator's opening towards the firmer grip (a drop at the lift is the worse
+            # error), but never past the floor.
+            # The set-point takes the whole value too, so the lift and the hold keep it.
+            q = math.floor(opening)
+            cmd.opening = math.ceil(floor) if q < floor <= opening else q
+            sp.opening = float(cmd.opening)
+        else:
+            cmd.opening = round(opening)
         cmd.speed = min(UNITS_MAX, max(1, sp.speed))
         cmd.force = min(UNITS_MAX, max(1, force))
         cmd.clamped = bits

@@ -251,3 +251,18 @@ def test_tick_path_does_not_grow_memory(engine_factory) -> None:
     finally:
         tracemalloc.stop()
     assert grown < 64 * 1024, f"{grown} bytes retained over 800 ticks"
+
+
+def test_initial_grasp_rounds_towards_the_firmer_grip_but_not_past_the_floor() -> None:
+    from agpt.control.fsm import Setpoint
+    from agpt.control.safety import SafetyLayer
+
+    safety = SafetyLayer(ControllerConfig())
+    sp = Setpoint()
+    sp.opening = 425.9
+    assert safety.clamp(sp, State.INITIAL_GRASP, 400.0).opening == 425  # not 426
+    assert sp.opening == 425.0  # kept by the set-point: the lift does not round it back
+    sp.opening = 425.2
+    assert safety.clamp(sp, State.INITIAL_GRASP, 425.2).opening == 426  # the floor wins
+    sp.opening = 425.9
+    assert safety.clamp(sp, State.LIFT, 400.0).opening == 426  # elsewhere: nearest
