@@ -32,6 +32,7 @@ from agpt.control.runlog import TIMING_STAGES, TickLog
 from agpt.control.safety import CLAMP_FLOOR, CLAMP_FORCE, SafetyLayer
 from agpt.control.states import STATE_CODES, State
 from agpt.core import TickEngine
+from agpt.data.schema import CRUSH_AT_DROP_S
 from agpt.features import FeaturePipeline
 from agpt.hardware.base import N_TAXELS, TAXEL_COLS, TAXEL_ROWS, UNITS_MAX, GripperStatus, Pose
 from agpt.hardware.errors import HardwareError
@@ -467,9 +468,15 @@ class Controller:
         sim_dropped = "sim.dropped" in log.f64 and bool(
             (log.f64["sim.dropped"][: log.n] > 0.5).any()
         )
-        sim_crushed = "sim.crushed" in log.f64 and bool(
-            (log.f64["sim.crushed"][: log.n] > 0.5).any()
-        )
+        sim_crushed = False
+        if "sim.crushed" in log.f64:
+            crush = np.flatnonzero(log.f64["sim.crushed"][: log.n] > 0.5)
+            drop = np.flatnonzero(log.f64["sim.dropped"][: log.n] > 0.5)
+            t = log.f64["timestamp"]
+            # As the evaluation reads it: a flag just before the drop is the slip-out spike.
+            sim_crushed = bool(crush.size) and not (
+                drop.size and t[crush[0]] >= t[drop[0]] - CRUSH_AT_DROP_S
+            )
         if sim_crushed:
             outcome = "crushed"  # simulator truth: the squeeze exceeded the object's crush force
         elif "lose" in triggers or "grounded" in triggers or sim_dropped:

@@ -154,6 +154,10 @@ SIM_COLUMNS: tuple[Column, ...] = tuple(
 
 _RESERVED_PREFIXES = ("observation.", "action.", "label.", "sim.")
 
+#: How to read ``sim.crushed``: a flag raised this close before a drop is the slip-out transient
+#: (the pad springs snap in as the object leaves, a force spike), not a squeeze that crushed it.
+CRUSH_AT_DROP_S = 0.25
+
 
 @dataclass(frozen=True, slots=True)
 class Schema:

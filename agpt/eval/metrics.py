@@ -24,12 +24,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from agpt.data.schema import CRUSH_AT_DROP_S
+
 if TYPE_CHECKING:
     from agpt.eval.protocol import RunSpec, Series
 
 _EPS = 1e-9
-#: A crush flagged this close before a drop is the slip-out transient, not a squeeze.
-CRUSH_AT_DROP_S = 0.25
 
 
 def _r(x: float | None, nd: int = 4) -> float | None:

@@ -41,6 +41,9 @@ def test_wine_bottle_adaptation_keeps_what_the_plain_grasp_drops() -> None:
 
 @pytest.mark.slow
 def test_milk_bottle_adaptation_holds_more_water() -> None:
-    held_hold, _ = _pour("milk_bottle", adapt=False)
-    held_adapt, _ = _pour("milk_bottle", adapt=True)
+    held_hold, outcome_hold = _pour("milk_bottle", adapt=False)
+    held_adapt, outcome_adapt = _pour("milk_bottle", adapt=True)
     assert held_adapt > held_hold * 1.5, (held_hold, held_adapt)
+    # Poured past what 2 pads hold under the crush force, both slip out in the end; the force
+    # spike as the bottle leaves the pads is not a crush (the evaluation's reading of sim truth).
+    assert outcome_hold == outcome_adapt == "dropped", (outcome_hold, outcome_adapt)
