@@ -40,7 +40,11 @@ def test_step_pull_is_detected_and_tightened() -> None:
     quiet.run(2.8)
     assert quiet.hold_force_n > 0.0 and quiet.slope_n_per_unit > 0.0
     obj = load_builtin_objects("train")[name]
-    pull_n = 2.0 * obj.friction * 1.1 * quiet.hold_force_n - obj.mass_g / 1000.0 * GRAVITY_M_S2
+    # 10 % more than the grip measured in the quiet hold holds (the servo's target can differ
+    # from it by the whole-unit rounding of the opening).
+    qc = quiet.log.columns()
+    grip_n = float(qc["observation.force_n"][qc["fsm.state"] == STATE_CODES[State.HOLD]][-1])
+    pull_n = 2.0 * obj.friction * 1.1 * grip_n - obj.mass_g / 1000.0 * GRAVITY_M_S2
     ctrl = _servo(name, [Push("pull", onset_s, 2.0, pull_n, profile="step")])
     ctrl.run(4.0)
     cols = ctrl.log.columns()
