@@ -504,6 +504,13 @@ class Controller:
             dropped = np.flatnonzero(log.f64["sim.dropped"][: log.n] > 0.5)
             drop_t = float(log.f64["timestamp"][dropped[0]]) if dropped.size else None
         warnings = []
+        if "sim.unstable" in log.f64:
+            bad = np.flatnonzero(log.f64["sim.unstable"][: log.n] > 0.5)
+            if bad.size:
+                warnings.append(
+                    f"simulator: MuJoCo reset an unstable state at t = "
+                    f"{float(log.f64['timestamp'][bad[0]]):.2f} s; the log after it is not physics"
+                )
         grounded = [h for h in hist if h.trigger == "grounded"]
         if grounded:
             warnings.append(

@@ -149,6 +149,7 @@ SIM_COLUMNS: tuple[Column, ...] = tuple(
         ("sim.dropped", "0/1"),
         ("sim.crushed", "0/1"),
         ("sim.external_force_z_n", "N"),
+        ("sim.unstable", "0/1"),  # latched: MuJoCo reset an unstable state (optional, NaN)
     )
 )
 

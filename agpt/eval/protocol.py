@@ -267,6 +267,8 @@ def _run_controller(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
         "controller_outcome": summary.outcome,
         "adapt_count": summary.adapt_count,
         "fault_reason": summary.fault_reason,
+        # MuJoCo reset an unstable state at this time (None: never); later ticks are not physics.
+        "sim_unstable_t_s": world.truth().unstable_t_s,
         "placeholder_models": any(
             m.is_placeholder for m in (engine.stability, engine.policy, engine.grasp)
         ),
@@ -387,6 +389,7 @@ def _run_expert(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
         "fault_reason": "",
         "placeholder_models": False,
         "expert_delay_s": round(float(op.delay_s), 4),
+        "sim_unstable_t_s": world.truth().unstable_t_s,
     }
 
 

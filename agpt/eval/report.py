@@ -362,6 +362,21 @@ def render_markdown(data: dict[str, Any]) -> str:
         ),
         f"- slip servo: slip_threshold {meta['servo']['slip_threshold']}, hold_gain_units "
         f"{meta['servo']['hold_gain_units']} ({meta['servo_source']})",
+    ]
+    unstable = [r for r in data.get("runs", []) if r.get("sim_unstable_t_s") is not None]
+    if unstable:
+        after = sum(
+            1
+            for r in unstable
+            if r.get("drop_t_s") is not None and r["sim_unstable_t_s"] >= r["drop_t_s"]
+        )
+        lines += [
+            f"- simulator: MuJoCo reset an unstable state in {len(unstable)} run(s), {after} of "
+            "them after the drop (the figures stop at the drop): "
+            + ", ".join(f"{r['key']} at {r['sim_unstable_t_s']:.2f} s" for r in unstable[:6])
+            + (" ..." if len(unstable) > 6 else ""),
+        ]
+    lines += [
         "",
         "## Acceptance (issue 8)",
         "",

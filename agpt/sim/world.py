@@ -29,6 +29,14 @@ from agpt.sim.skin import N_PAD_TAXELS, SkinConfig, SkinModel
 F64 = npt.NDArray[np.float64]
 _XYZ = np.arange(3)
 _UV_SIGN = np.array([1.0, -1.0])  # gripper (y, z) -> pad (u, v)
+_INSTABILITY_WARNINGS = tuple(
+    int(w)
+    for w in (
+        mujoco.mjtWarning.mjWARN_BADQPOS,
+        mujoco.mjtWarning.mjWARN_BADQVEL,
+        mujoco.mjtWarning.mjWARN_BADQACC,
+    )
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,6 +77,10 @@ class SimTruth:
     drop_t_s: float | None
     crushed: bool  # latched: squeeze exceeded the object's crush_force_n
     object_pos_m: tuple[float, float, float]
+    #: Latched: MuJoCo found NaN/huge accelerations or velocities and reset its state; nothing
+    #: after unstable_t_s is physics (seen after drops, a falling object wedged by the fingers).
+    unstable: bool = False
+    unstable_t_s: float | None = None
 
     def as_columns(self) -> dict[str, float]:
         """Flat ``sim.``-prefixed columns for a run log."""
@@ -87,6 +99,7 @@ class SimTruth:
             "sim.on_table": float(self.on_table),
             "sim.dropped": float(self.dropped),
             "sim.crushed": float(self.crushed),
+            "sim.unstable": float(self.unstable),
         }
 
 
@@ -251,6 +264,7 @@ class _TruthState:
     drop_t_s: float | None = None
     crushed: bool = False
     on_table: bool = True
+    unstable_t_s: float | None = None
     normal: F64 = field(default_factory=lambda: np.zeros(2))
     tangential: F64 = field(default_factory=lambda: np.zeros((2, 2)))
     tangential_world: F64 = field(default_factory=lambda: np.zeros((2, 3)))
@@ -436,11 +450,18 @@ class SimWorld:
             if rate > 0.0:
                 self.set_water_g(self.water_g + rate * n * dt)
             mujoco.mj_step(m, d, nstep=n)
+            if self._truth.unstable_t_s is None and self._warn_unstable():
+                self._truth.unstable_t_s = (self._k + n) * dt
             self._k += n
             if self._k >= next_frame:
                 self._frame += 1
                 self._on_frame()
                 next_frame = self._frame_step(self._frame + 1)
+
+    def _warn_unstable(self) -> bool:
+        """MuJoCo counts a bad state in ``data.warning`` and resets the data: latch it."""
+        w = self.data.warning
+        return bool(sum(int(w[k].number) for k in _INSTABILITY_WARNINGS))
 
     def _update_inputs(self, t: float) -> None:
         arm, dist = self.arm, self._dist
@@ -644,4 +665,6 @@ class SimWorld:
             drop_t_s=tr.drop_t_s,
             crushed=tr.crushed,
             object_pos_m=(px, py, pz),
+            unstable=tr.unstable_t_s is not None,
+            unstable_t_s=tr.unstable_t_s,
         )

@@ -56,3 +56,18 @@ def test_log_without_on_table_still_reads(tmp_path: Path) -> None:
     assert log.table.num_rows == 3
     assert "sim.on_table" not in log.table.column_names
     assert "sim.dropped" in log.table.column_names
+
+
+def test_a_simulator_instability_is_latched_in_the_truth() -> None:
+    """MuJoCo resets its state when the physics blows up; the truth says so from then on."""
+    w = SimWorld(find_object("test", "ink"), seed=0)
+    w.connect()
+    w.run_for(0.1)
+    assert not w.truth().unstable and w.truth().as_columns()["sim.unstable"] == 0.0
+    w.data.qvel[-1] = np.inf  # what a wedged, exploding contact does
+    w.run_for(0.05)
+    tr = w.truth()
+    assert tr.unstable and tr.unstable_t_s is not None and 0.1 <= tr.unstable_t_s <= 0.16
+    assert tr.as_columns()["sim.unstable"] == 1.0
+    w.run_for(0.05)
+    assert w.truth().unstable_t_s == tr.unstable_t_s  # latched at the first time
