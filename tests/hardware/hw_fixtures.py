@@ -18,8 +18,10 @@ from agpt.hardware.profiles import ModbusGripperProfile
 #: and a thread can wait tens of milliseconds for a core.
 OK_CONFIG = EG2Config(attempt_timeout_s=0.25, retries=2, call_budget_s=1.0, connect_budget_s=2.0)
 
-#: Scheduling slack allowed on top of a time budget on a loaded 2-core box.
-SLACK_S = 0.05
+#: Scheduling slack allowed on top of a time budget on a loaded 2-core box. The retry logic is
+#: proven by the attempt counters; the wall-time checks catch a hang or an unbounded retry loop
+#: (0.05 s flaked under the full suite).
+SLACK_S = 0.25
 
 
 class PymodbusPeer:

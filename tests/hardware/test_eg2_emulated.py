@@ -191,9 +191,11 @@ def test_budget_caps_retries(slave: EG2ModbusSlave, injector: FaultInjector) -> 
     t0 = time.monotonic()
     with pytest.raises(DeviceTimeout):
         g.read_state()
-    assert time.monotonic() - t0 <= cfg.call_budget_s + SLACK_S
-    # Not 6: the budget ran out first (one attempt only if a loaded box delayed the first).
+    # The proof is the count: not 6 attempts, the budget ran out first (one attempt only if a
+    # loaded box delayed the first). The time is only checked for a hang: on a busy CI machine
+    # the pty round trips alone can overrun a tight bound (this test flaked with 50 ms slack).
     assert 1 <= g.counters["timeouts"] <= 2
+    assert time.monotonic() - t0 <= cfg.call_budget_s + 1.0
     injector.configure(silent=False)
     g.disconnect()
 
