@@ -174,4 +174,4 @@ def read_safetensors(path: str) -> tuple[dict[str, numpy.ndarray[typing.Any, num
     """
     Read a safetensors file with the core's own reader: (tensors, metadata).
     """
-MODEL_FORMAT_VERSION: int = 1
+MODEL_FORMAT_VERSION: int = 2

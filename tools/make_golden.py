@@ -54,8 +54,15 @@ def make_gmm(out: Path) -> None:
     unstable = synthetic_gmm(3, d, seed=2, condition=1e3)
     rng = np.random.default_rng(0)
     mean, scale = rng.normal(size=d), rng.uniform(0.5, 2.0, size=d)
-    x = samples_near(stable, 40, seed=3) * scale + mean
-    z = (x - mean) / scale
+    xc = samples_near(stable, 40, seed=3) * scale + mean  # in the compressed space
+    # The first 3 features are "pressures", compressed by the core: log1p(max(x, 0) / c).
+    c = np.array([20.0, 5.0, 0.5] + [0.0] * (d - 3))
+    x = xc.copy()
+    x[:, :3] = c[:3] * np.expm1(np.minimum(np.abs(xc[:, :3]), 30.0))
+    x[:4, 0] = -3.0  # calibrated pressure below zero: clamped before the log
+    x_in = x.copy()
+    x_in[:, :3] = np.log1p(np.maximum(x[:, :3], 0.0) / c[:3])
+    z = (x_in - mean) / scale
     path = export_stability(
         stable,
         out / "stability_ratio.safetensors",
@@ -64,6 +71,7 @@ def make_gmm(out: Path) -> None:
         mean=mean,
         scale=scale,
         features=[f"x{i}" for i in range(d)],
+        log1p_scale=c,
     )
     _add_golden(
         path,

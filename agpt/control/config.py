@@ -76,7 +76,7 @@ class ControllerConfig:
     grounded_cue: bool = _f(False, doc="end the hold when the pads stop carrying the object")
     taxel_pitch_mm: float = _f(5.0, 0.1, 50.0, "pad taxel spacing (4x4 at 5 mm: a 20 mm pad)")
     load_filter_s: float = _f(0.1, 0.001, 10.0, "time constant of the centroid filter")
-    unloaded_shift_mm: float = _f(0.05, 0.0, 10.0, "centroid this far above its pre-lift place")
+    unloaded_shift_mm: float = _f(0.05, 0.001, 10.0, "centroid this far above its pre-lift place")
     unloaded_s: float = _f(0.5, 0.0, 60.0, "... this long while held still = not carried")
     # Deadlines (a state that outlives its deadline faults).
     approach_timeout_s: float = _f(6.0, 0.1, 600.0)

@@ -471,7 +471,11 @@ class Controller:
         sim_crushed = False
         if "sim.crushed" in log.f64:
             crush = np.flatnonzero(log.f64["sim.crushed"][: log.n] > 0.5)
-            drop = np.flatnonzero(log.f64["sim.dropped"][: log.n] > 0.5)
+            drop = (
+                np.flatnonzero(log.f64["sim.dropped"][: log.n] > 0.5)
+                if "sim.dropped" in log.f64
+                else np.zeros(0, np.int64)
+            )
             t = log.f64["timestamp"]
             # As the evaluation reads it: a flag just before the drop is the slip-out spike.
             sim_crushed = bool(crush.size) and not (

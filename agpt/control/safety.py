@@ -86,7 +86,7 @@ class SafetyLayer:
             # The set-point takes the whole value too, so the lift and the hold keep it.
             q = math.floor(opening)
             cmd.opening = math.ceil(floor) if q < floor <= opening else q
-            sp.opening = float(cmd.opening)
+            sp.opening = self._last_opening = float(cmd.opening)
         else:
             cmd.opening = round(opening)
         cmd.speed = min(UNITS_MAX, max(1, sp.speed))

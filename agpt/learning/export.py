@@ -48,7 +48,9 @@ from agpt.layout import (
 if TYPE_CHECKING:
     from agpt.learning.nets import AttentionPolicyNet, InitialGraspMlp
 
-FORMAT_VERSION = 1
+#: 2 added the optional tensors output.skip and input.log1p_scale (a version-1 core would ignore
+#: them and mis-read the file, so it must refuse it). The core reads 1 and 2.
+FORMAT_VERSION = 2
 # Buffers of the torch modules -> tensor names in the file.
 _BUFFER_NAMES = {
     "in_mean": "input.mean",

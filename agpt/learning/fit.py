@@ -46,6 +46,10 @@ class GraspTrainConfig:
     #: dataset's points spread over contact .. stable hold.
     inputs: str = "contact"
     contact_window: int = 2  # ticks either side of the contact tick ("contact" inputs)
+    #: The controller's contact guard (ControllerConfig.contact_counts / contact_ticks): change
+    #: them here too when the controller's TOML changes them. Recorded in the model file.
+    contact_counts: float = 150.0
+    contact_ticks: int = 2
 
 
 @dataclass
@@ -273,6 +277,8 @@ def fit_stability(x: F64, y: np.ndarray, groups: np.ndarray, cfg: StabilityTrain
 
     if cfg.compress not in ("log1p", "none"):
         raise ValueError(f"stability.compress={cfg.compress!r}: expected log1p or none")
+    if not 0.0 <= cfg.range_min_j <= 1.0:
+        raise ValueError(f"stability.range_min_j={cfg.range_min_j}: expected 0..1")
     est = StabilityEstimator(
         mode=cfg.mode,  # type: ignore[arg-type]
         n_components=cfg.n_components,

@@ -133,9 +133,8 @@ class InitialGraspMlp(_Scaled):
             h = layer(h)
             if i + 1 < len(self.layers):
                 h = self.act(h)
-        y = self.out_mean + self.out_scale * h
-        if self.config.skip_input >= 0:
-            y = y + x @ self.out_skip.T
+        # Always applied (zero without a skip), as the core applies whatever output.skip holds.
+        y: torch.Tensor = self.out_mean + self.out_scale * h + x @ self.out_skip.T
         return y
 
 
@@ -263,7 +262,7 @@ class AttentionPolicyNet(_Scaled):
         Equal to ``forward(x)[:, -1]`` but computes only the receptive field, as the C++ core
         does: the input is cut to its last ``receptive_field`` steps and block b evaluates only
         the (n_blocks - 1 - b) * (window - 1) + 1 positions the blocks above it read. Training
-        on windows is about 3x faster for it."""
+        on windows is about 1.5x faster per epoch for it (3.7 vs 5.5 s, measured in one process)."""
         c = self.config
         t = x.shape[1]
         rf = min(t, c.receptive_field)

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from agpt.layout import N_TAXELS
+from agpt.layout import INITIAL_GRASP_FEATURES, N_TAXELS
 from agpt.learning.fit import (
     AdaptTrainConfig,
     GraspTrainConfig,
@@ -145,8 +145,7 @@ def load_sets(
     window_steps: int,
     negatives: str = "paper",
     slip_mm_s: float = 1.0,
-    grasp_inputs: str = "contact",
-    contact_window: int = 2,
+    grasp: GraspTrainConfig | None = None,
 ) -> Sets:
     from agpt.data.dataset import DatasetError, load_set
 
@@ -176,18 +175,32 @@ def load_sets(
     t, e, f = rows("initial_grasp")
     gy = t.column("label.target_opening").to_numpy().astype(np.float64)
     keep = gy >= 0
-    if grasp_inputs == "contact":
-        grasp = contact_rows(feats, e[keep], f[keep], gy[keep], contact_window)
-        if not len(grasp[1]):
+    gc = grasp or GraspTrainConfig()
+    if gc.contact_window < 0 or gc.contact_ticks < 1:
+        raise TrainingDataError(
+            f"grasp.contact_window={gc.contact_window}, grasp.contact_ticks={gc.contact_ticks}: "
+            "expected contact_window >= 0 and contact_ticks >= 1"
+        )
+    if gc.inputs == "contact":
+        g_rows = contact_rows(
+            feats,
+            e[keep],
+            f[keep],
+            gy[keep],
+            gc.contact_window,
+            gc.contact_counts,
+            gc.contact_ticks,
+        )
+        if not len(g_rows[1]):
             raise TrainingDataError(
                 f"{data_dir / 'initial_grasp'}: no episode reaches the controller's contact "
                 "condition (both pads above contact_counts): check the tactile calibration"
             )
-    elif grasp_inputs == "segment":
+    elif gc.inputs == "segment":
         gx = pick(feats.grasp, e[keep], f[keep], "initial_grasp")
-        grasp = (gx, gy[keep], obj(e[keep]), e[keep])
+        g_rows = (gx, gy[keep], obj(e[keep]), e[keep])
     else:
-        raise TrainingDataError(f"grasp.inputs={grasp_inputs!r}: expected contact or segment")
+        raise TrainingDataError(f"grasp.inputs={gc.inputs!r}: expected contact or segment")
 
     t, e, f = rows("stability")
     sy = t.column("label.stable").to_numpy().astype(np.int64)
@@ -220,7 +233,7 @@ def load_sets(
             for ep_, fr in zip(e[keep], f[keep], strict=True)
         ]
     )
-    return Sets(*grasp, *stab, windows, ay[keep], obj(e[keep]), e[keep])
+    return Sets(*g_rows, *stab, windows, ay[keep], obj(e[keep]), e[keep])
 
 
 def contact_tick(grasp_x: np.ndarray, start: int, counts: float, ticks: int) -> int | None:
@@ -245,14 +258,13 @@ def contact_rows(
     frames: np.ndarray,
     target: np.ndarray,
     window: int,
+    contact_counts: float,
+    contact_ticks: int,
 ) -> tuple[F32, F64, np.ndarray, np.ndarray]:
     """Initial grasp rows at the state the controller shows the generator: per episode, the
     ticks within ``window`` of where its contact guard fires, labelled with that episode's
     stable opening. (The dataset's points spread over the whole squeeze, states the controller
     never asks about; trained on them the generator missed stiff objects by a few units.)"""
-    from agpt.control.config import ControllerConfig
-
-    cc = ControllerConfig()
     first: dict[int, tuple[int, float]] = {}
     for e_, f_, y_ in zip(eps.tolist(), frames.tolist(), target.tolist(), strict=True):
         if e_ not in first or f_ < first[e_][0]:
@@ -260,7 +272,7 @@ def contact_rows(
     xs, ys, objs, groups = [], [], [], []
     for e_, (f0, y_) in sorted(first.items()):
         g = feats.grasp[e_]
-        k = contact_tick(g, f0, cc.contact_counts, cc.contact_ticks)
+        k = contact_tick(g, f0, contact_counts, contact_ticks)
         if k is None:
             continue
         lo, hi = max(f0, k - window), min(len(g) - 1, k + window)
@@ -270,7 +282,8 @@ def contact_rows(
         objs.append(np.full(n, feats.objects.get(e_, "?"), dtype=object))
         groups.append(np.full(n, e_))
     if not xs:
-        return (np.zeros((0, 33), np.float32), np.zeros(0), np.zeros(0, object), np.zeros(0, int))
+        d = len(INITIAL_GRASP_FEATURES)
+        return (np.zeros((0, d), np.float32), np.zeros(0), np.zeros(0, object), np.zeros(0, int))
     return (
         np.concatenate(xs).astype(np.float32),
         np.concatenate(ys).astype(np.float64),
@@ -327,8 +340,7 @@ def train_all(
         cfg.adaptation.window_steps,
         sc.negatives,
         sc.slip_mm_s,
-        gc.inputs,
-        gc.contact_window,
+        gc,
     )
     val_objs = choose_val_objects(list(feats.objects.values()), cfg.val_objects, cfg.seed)
     report: dict[str, Any] = {
@@ -351,8 +363,7 @@ def train_all(
             cfg.adaptation.window_steps,
             sc.negatives,
             sc.slip_mm_s,
-            gc.inputs,
-            gc.contact_window,
+            gc,
         )
         report["test_objects"] = sorted(set(tf.objects.values()))
 
@@ -462,6 +473,13 @@ def train_all(
 
     # Export (atomic per file; only after all three trained).
     metrics_g = {k: v for k, v in g_rep.items() if k != "loss_curve"}
+    # Which state the generator was trained to be asked in (the controller's contact guard).
+    metrics_g["trained_at"] = {
+        "inputs": gc.inputs,
+        "contact_counts": gc.contact_counts,
+        "contact_ticks": gc.contact_ticks,
+        "contact_window": gc.contact_window,
+    }
     metrics_a = {k: v for k, v in a_rep.items() if k != "loss_curve"}
     paths = [
         export_initial_grasp(

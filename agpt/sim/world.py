@@ -80,7 +80,7 @@ class SimTruth:
     #: Latched: MuJoCo found NaN/huge accelerations or velocities and reset its state; nothing
     #: after unstable_t_s is physics (seen after drops, a falling object wedged by the fingers).
     unstable: bool = False
-    unstable_t_s: float | None = None
+    unstable_t_s: float | None = None  # end of the physics batch it happened in (<= 1 frame late)
 
     def as_columns(self) -> dict[str, float]:
         """Flat ``sim.``-prefixed columns for a run log."""

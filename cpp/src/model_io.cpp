@@ -13,9 +13,14 @@ void check_kind(const ModelFile& f, const std::string& kind) {
   }
   auto v = f.metadata.find("agpt.format_version");
   if (v == f.metadata.end()) throw ModelError(f.path + ": missing metadata field 'agpt.format_version'");
-  if (v->second != std::to_string(kModelFormatVersion)) {
+  bool known = false;
+  for (int k = kMinModelFormatVersion; k <= kModelFormatVersion; ++k) {
+    known = known || v->second == std::to_string(k);
+  }
+  if (!known) {
     throw ModelError(f.path + ": metadata field 'agpt.format_version' is '" + v->second +
-                     "', this build reads version " + std::to_string(kModelFormatVersion));
+                     "', this build reads versions " + std::to_string(kMinModelFormatVersion) +
+                     " to " + std::to_string(kModelFormatVersion));
   }
 }
 

@@ -2,6 +2,9 @@
 #include "golden.hpp"
 #include "test_main.hpp"
 
+#include <algorithm>
+#include <cmath>
+
 using namespace agpt;
 
 TEST(gmm_ratio_matches_sklearn_golden) {
@@ -30,11 +33,15 @@ TEST(gmm_density_matches_sklearn_golden) {
   const Tensor& mean = f.tensors.at("input.mean");
   const Tensor& scale = f.tensors.at("input.scale");
   const Tensor& ll = f.tensors.at("golden.stable_ll");
+  const Tensor& c = f.tensors.at("input.log1p_scale");  // the golden file compresses 3 features
   const auto d = x.shape[1];
   std::vector<double> z(static_cast<std::size_t>(d));
   for (std::int64_t i = 0; i < x.shape[0]; ++i) {
     for (std::int64_t j = 0; j < d; ++j) {
-      z[j] = (x.as<double>()[i * d + j] - mean.as<double>()[j]) / scale.as<double>()[j];
+      double v = x.as<double>()[i * d + j];
+      const double cj = c.as<double>()[j];
+      if (cj > 0.0) v = std::log1p(std::max(v, 0.0) / cj);
+      z[j] = (v - mean.as<double>()[j]) / scale.as<double>()[j];
     }
     CHECK_REL(g.log_likelihood(z.data()), ll.as<double>()[i], 1e-9);
   }

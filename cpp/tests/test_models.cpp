@@ -26,8 +26,12 @@ TEST(truncated_files_are_refused) {
 TEST(wrong_kind_and_version) {
   ModelFile f = golden("adaptation.safetensors");
   CHECK_THROWS(check_kind(f, "stability"), ModelError, "expected 'stability'");
-  f.metadata["agpt.format_version"] = "2";
+  f.metadata["agpt.format_version"] = "3";
   CHECK_THROWS(check_kind(f, "adaptation"), ModelError, "agpt.format_version");
+  f.metadata["agpt.format_version"] = "1";  // files from before output.skip / input.log1p_scale
+  check_kind(f, "adaptation");
+  f.metadata["agpt.format_version"] = "2";
+  check_kind(f, "adaptation");
 }
 
 TEST(shape_errors_name_the_tensor) {

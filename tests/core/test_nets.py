@@ -156,3 +156,26 @@ def test_reset_restarts_the_stream(tmp_path: Path) -> None:
     assert core.native.steps == 0
     again = [core.step(r) for r in x]
     assert first == again
+
+
+@pytest.mark.parametrize(
+    ("bad", "pattern"),
+    [
+        (np.ones((1, 5), np.float32), "output.skip"),  # wrong shape
+        (np.ones((1, 33), np.float64), "output.skip"),  # wrong dtype
+        (np.full((1, 33), np.nan, np.float32), "output.skip"),
+    ],
+)
+def test_a_bad_skip_tensor_is_refused(tmp_path: Path, bad: np.ndarray, pattern: str) -> None:
+    from safetensors.numpy import save_file
+
+    from agpt.core import ModelError
+    from agpt.core.models import read_metadata
+
+    net = InitialGraspMlp(MlpConfig(d_in=33, hidden=(8,), skip_input=32)).eval()
+    path = export_initial_grasp(net, tmp_path / "g.safetensors")
+    tensors, meta = load_file(str(path)), read_metadata(path)
+    tensors["output.skip"] = bad
+    save_file(tensors, str(path), metadata=meta)
+    with pytest.raises(ModelError, match=pattern):
+        load_initial_grasp(path)

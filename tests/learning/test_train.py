@@ -170,3 +170,11 @@ def test_contact_tick_is_the_controllers_contact_rule() -> None:
     assert contact_tick(g, 0, 150.0, 1) == 5
     assert contact_tick(g, 9, 150.0, 2) == 10
     assert contact_tick(g, 0, 1000.0, 2) is None
+
+
+def test_training_contact_rule_matches_the_controllers_defaults() -> None:
+    from agpt.control.config import ControllerConfig
+    from agpt.learning.fit import GraspTrainConfig
+
+    g, c = GraspTrainConfig(), ControllerConfig()
+    assert (g.contact_counts, g.contact_ticks) == (c.contact_counts, c.contact_ticks)

@@ -11,7 +11,11 @@
 
 namespace agpt {
 
-constexpr int kModelFormatVersion = 1;
+/// Version 2 added the optional tensors output.skip (initial grasp) and input.log1p_scale
+/// (stability); a version-1 core would load such a file and silently ignore them, so files that
+/// may hold them say 2. This build reads 1 and 2.
+constexpr int kModelFormatVersion = 2;
+constexpr int kMinModelFormatVersion = 1;
 
 struct ModelFile {
   std::string path;
