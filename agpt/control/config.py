@@ -58,6 +58,12 @@ class ControllerConfig:
     quiet_s: float = _f(1.0, 0.0, 60.0, "no tactile change this long = disturbance over")
     quiet_ds_counts: float = _f(8.0, 0.0, 1e6, "max |dS| per tick that counts as quiet")
     max_dtheta_per_tick: float = _f(1.0, 0.01, 100.0, "rate limit on opening corrections")
+    # The policy's dtheta is mostly the servo's steady deflection (command - measured), so on a
+    # rigid object it sets a force, and in grips firmer than any demonstration it asked for
+    # more: the perfume went from 1.2 to 12.5 N within 0.3 s of adapting. Loosening stays free.
+    adapt_force_ratio_max: float = _f(
+        3.0, 1.0, 1000.0, "ADAPT closes no further once the grip force is this x its value at entry"
+    )
     # Safety.
     force_cap: int = _f(1000, 1, 1000, "grip force limit sent with every command (device units)")
     max_squeeze_mm: float = _f(6.0, 0.0, 70.0, "opening floor: object width minus this")

@@ -156,6 +156,9 @@ class Controller:
         self._sent: tuple[int, int, int] | None = None
         self._arm_version = 0
         self._held_once = False
+        self._grip_force_n = 0.0  # the gripper's force reading this tick
+        self._adapt_entry_force_n = 0.0  # ... when ADAPT was entered
+        self.adapt_force_hits = 0  # ticks ADAPT's closing was held back by adapt_force_ratio_max
         self._start_wanted = False
         self._last_seq = -1
         self._unstable_at_limit = 0
@@ -224,6 +227,7 @@ class Controller:
                 self._calibrate(frame.counts)
             self.features.update(frame.counts, gs.opening, pose.as_vector(self._pose))
             fsm.measured_opening = float(gs.opening)
+            self._grip_force_n = float(gs.force_n)
         t2 = clock()
 
         # 3. the one call into the core
@@ -269,6 +273,9 @@ class Controller:
         fsm.evaluate()
         if fsm.state is not State.IDLE:
             self._start_wanted = False
+        if fsm.state is State.ADAPT and before is not State.ADAPT:
+            # Floor of 0.3 N: a reading near zero would freeze the adaptation's closing.
+            self._adapt_entry_force_n = max(self._grip_force_n, 0.3)
         if fsm.state is State.HOLD and not self._held_once:
             self._held_once = True
             be.on_hold()
@@ -334,8 +341,17 @@ class Controller:
         return float(self.out[1])
 
     def adapt_target(self) -> float:
-        """Real-time. The opening ADAPT asks for; he-AGPT: theta + the policy's dtheta."""
-        return self.fsm.measured_opening + float(self.out[2])
+        """Real-time. The opening ADAPT asks for; he-AGPT: theta + the policy's dtheta, closing
+        no further once the grip force passes ``adapt_force_ratio_max`` x its value at entry."""
+        target = self.fsm.measured_opening + float(self.out[2])
+        sp = self.fsm.setpoint
+        if (
+            target < sp.opening
+            and self._grip_force_n > self.cfg.adapt_force_ratio_max * self._adapt_entry_force_n
+        ):
+            self.adapt_force_hits += 1
+            return sp.opening
+        return target
 
     def _update_load_cue(self, p0: float, p1: float, arm_moving: bool) -> None:
         """Real-time. Is the object carried? The mean pad pressure centroid (down the rows),
@@ -549,6 +565,7 @@ class Controller:
                 "floor": self.safety.floor_hits,
                 "force": self.safety.force_hits,
                 "rate": self.safety.rate_hits,
+                "adapt_force": self.adapt_force_hits,
             },
             timing=timing,
             overruns=int(getattr(self.backend, "overruns", 0))

@@ -77,10 +77,16 @@ class SimTruth:
     drop_t_s: float | None
     crushed: bool  # latched: squeeze exceeded the object's crush_force_n
     object_pos_m: tuple[float, float, float]
-    #: Latched: MuJoCo found NaN/huge accelerations or velocities and reset its state; nothing
-    #: after unstable_t_s is physics (seen after drops, a falling object wedged by the fingers).
-    unstable: bool = False
-    unstable_t_s: float | None = None  # end of the physics batch it happened in (<= 1 frame late)
+    #: Latched: when MuJoCo found NaN/huge accelerations or velocities and reset its state (end
+    #: of the physics batch it happened in, at most a frame late); nothing after it is physics
+    #: (seen after drops: a falling object wedged by the fingers). None: never.
+    unstable_t_s: float | None = None
+
+    @property
+    def unstable(self) -> bool:
+        # A property, not a 20th field: on CPython 3.11 a 20-field frozen dataclass made every
+        # truth() call keep about 200 B until the next full GC (the tick-memory test caught it).
+        return self.unstable_t_s is not None
 
     def as_columns(self) -> dict[str, float]:
         """Flat ``sim.``-prefixed columns for a run log."""
@@ -665,6 +671,5 @@ class SimWorld:
             drop_t_s=tr.drop_t_s,
             crushed=tr.crushed,
             object_pos_m=(px, py, pz),
-            unstable=tr.unstable_t_s is not None,
             unstable_t_s=tr.unstable_t_s,
         )

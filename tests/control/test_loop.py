@@ -266,3 +266,16 @@ def test_initial_grasp_rounds_towards_the_firmer_grip_but_not_past_the_floor() -
     assert safety.clamp(sp, State.INITIAL_GRASP, 425.2).opening == 426  # the floor wins
     sp.opening = 425.9
     assert safety.clamp(sp, State.LIFT, 400.0).opening == 426  # elsewhere: nearest
+
+
+def test_adapt_closes_no_further_past_the_force_ratio(engine_factory) -> None:
+    ctrl = controller(engine_factory, FAST.replace(adapt_force_ratio_max=3.0))
+    ctrl.fsm.setpoint.opening = ctrl.fsm.measured_opening = 500.0
+    ctrl._adapt_entry_force_n = 2.0
+    ctrl.out[2] = -3.0  # the policy asks to close
+    ctrl._grip_force_n = 5.9  # under 3 x 2 N: allowed
+    assert ctrl.adapt_target() == pytest.approx(497.0)
+    ctrl._grip_force_n = 6.1  # over it: hold the set-point
+    assert ctrl.adapt_target() == 500.0 and ctrl.adapt_force_hits == 1
+    ctrl.out[2] = 2.0  # loosening is never held back
+    assert ctrl.adapt_target() == pytest.approx(502.0)
