@@ -252,7 +252,8 @@ class Controller:
         i.touched = max(p0, p1) > cfg.contact_counts
         in_hold = fsm.state in _HOLDING
         i.lost_run = i.lost_run + 1 if in_hold and max(p0, p1) < cfg.lost_counts else 0
-        self._update_load_cue(p0, p1, arm_moving)
+        if cfg.grounded_cue:  # opt-in: nothing else reads the carried-load cue
+            self._update_load_cue(p0, p1, arm_moving)
         margin = self.stability_margin()
         i.margin = margin
         if margin < 0.0:
@@ -477,26 +478,27 @@ class Controller:
         """Leave the gripper safe: stop adapting and keep what is held (no new motion)."""
         self.fsm.setpoint.adapting = False
 
+    def _first_flag_t_s(self, column: str) -> float | None:
+        """When a latched 0/1 log column was first raised (None: never, or no such column)."""
+        log = self.log
+        if column not in log.f64:
+            return None
+        raised = np.flatnonzero(log.f64[column][: log.n] > 0.5)
+        return float(log.f64["timestamp"][raised[0]]) if raised.size else None
+
     def summary(self) -> EpisodeSummary:
         hist = self.fsm.history
         triggers = [h.trigger for h in hist]
         log = self.log
-        sim_dropped = "sim.dropped" in log.f64 and bool(
-            (log.f64["sim.dropped"][: log.n] > 0.5).any()
+        # Simulator truth (latched flags): the first time each was raised, None = never.
+        drop_t = self._first_flag_t_s("sim.dropped")
+        crush_t = self._first_flag_t_s("sim.crushed")
+        unstable_t = self._first_flag_t_s("sim.unstable")
+        sim_dropped = drop_t is not None
+        # As the evaluation reads it: a crush flag just before the drop is the slip-out spike.
+        sim_crushed = crush_t is not None and not (
+            drop_t is not None and crush_t >= drop_t - CRUSH_AT_DROP_S
         )
-        sim_crushed = False
-        if "sim.crushed" in log.f64:
-            crush = np.flatnonzero(log.f64["sim.crushed"][: log.n] > 0.5)
-            drop = (
-                np.flatnonzero(log.f64["sim.dropped"][: log.n] > 0.5)
-                if "sim.dropped" in log.f64
-                else np.zeros(0, np.int64)
-            )
-            t = log.f64["timestamp"]
-            # As the evaluation reads it: a flag just before the drop is the slip-out spike.
-            sim_crushed = bool(crush.size) and not (
-                drop.size and t[crush[0]] >= t[drop[0]] - CRUSH_AT_DROP_S
-            )
         if sim_crushed:
             outcome = "crushed"  # simulator truth: the squeeze exceeded the object's crush force
         elif "lose" in triggers or "grounded" in triggers or sim_dropped:
@@ -519,18 +521,12 @@ class Controller:
                 timing[stage] = StageTiming(
                     float(np.median(v)), float(np.percentile(v, 99)), float(v.max())
                 )
-        drop_t = None
-        if "sim.dropped" in log.f64:
-            dropped = np.flatnonzero(log.f64["sim.dropped"][: log.n] > 0.5)
-            drop_t = float(log.f64["timestamp"][dropped[0]]) if dropped.size else None
         warnings = []
-        if "sim.unstable" in log.f64:
-            bad = np.flatnonzero(log.f64["sim.unstable"][: log.n] > 0.5)
-            if bad.size:
-                warnings.append(
-                    f"simulator: MuJoCo reset an unstable state at t = "
-                    f"{float(log.f64['timestamp'][bad[0]]):.2f} s; the log after it is not physics"
-                )
+        if unstable_t is not None:
+            warnings.append(
+                f"simulator: MuJoCo reset an unstable state at t = {unstable_t:.2f} s; the log "
+                "after it is not physics"
+            )
         grounded = [h for h in hist if h.trigger == "grounded"]
         if grounded:
             warnings.append(
@@ -538,7 +534,7 @@ class Controller:
                 "shear reversed while lifted): it slid down onto a support with the pads still "
                 "on it; counted as dropped"
             )
-        elif sim_dropped and "lose" not in triggers and drop_t is not None:
+        elif drop_t is not None and "lose" not in triggers:
             warnings.append(
                 f"simulator truth: the object slid out of the grasp at t = {drop_t:.2f} s (slip "
                 "beyond the drop distance) but no tactile guard saw it (the pads still touch "
