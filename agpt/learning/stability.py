@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -185,17 +185,7 @@ class StabilityEstimator:
                 continue
             if mode == "ratio" and (y[train] == 0).sum() < self.n_components:
                 continue
-            fold = StabilityEstimator(
-                mode=mode,  # type: ignore[arg-type]
-                n_components=self.n_components,
-                max_iter=self.max_iter,
-                init_params=self.init_params,
-                covariance_type=self.covariance_type,
-                reg_covar=self.reg_covar,
-                random_state=self.random_state,
-                compress_columns=self.compress_columns,
-                compress_factor=self.compress_factor,
-            )
+            fold = replace(self, mode=mode)  # type: ignore[arg-type]  # same settings, unfitted
             fold.mode_ = mode  # type: ignore[assignment]
             fold._fit_mixtures(X[train], y[train], mode)
             scores[test] = fold.score(X[test])

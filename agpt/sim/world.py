@@ -77,8 +77,8 @@ class SimTruth:
     drop_t_s: float | None
     crushed: bool  # latched: squeeze exceeded the object's crush_force_n
     object_pos_m: tuple[float, float, float]
-    #: Latched: when MuJoCo found NaN/huge accelerations or velocities and reset its state (end
-    #: of the physics batch it happened in, at most a frame late); nothing after it is physics
+    #: Latched: when MuJoCo found NaN/huge accelerations or velocities and reset its state (the
+    #: frame after it, at most 6.25 ms late); nothing after it is physics
     #: (seen after drops: a falling object wedged by the fingers). None: never.
     unstable_t_s: float | None = None
 
@@ -456,8 +456,6 @@ class SimWorld:
             if rate > 0.0:
                 self.set_water_g(self.water_g + rate * n * dt)
             mujoco.mj_step(m, d, nstep=n)
-            if self._truth.unstable_t_s is None and self._warn_unstable():
-                self._truth.unstable_t_s = (self._k + n) * dt
             self._k += n
             if self._k >= next_frame:
                 self._frame += 1
@@ -465,9 +463,9 @@ class SimWorld:
                 next_frame = self._frame_step(self._frame + 1)
 
     def _warn_unstable(self) -> bool:
-        """MuJoCo counts a bad state in ``data.warning`` and resets the data: latch it."""
+        """MuJoCo counts a bad state in ``data.warning`` (kept across its reset of the data)."""
         w = self.data.warning
-        return bool(sum(int(w[k].number) for k in _INSTABILITY_WARNINGS))
+        return any(w[k].number for k in _INSTABILITY_WARNINGS)
 
     def _update_inputs(self, t: float) -> None:
         arm, dist = self.arm, self._dist
@@ -589,6 +587,9 @@ class SimWorld:
         np.multiply(local[:, 1:], _UV_SIGN, out=tr.tangential)
 
     def _on_frame(self) -> None:
+        # Once per frame, not per physics step: the warning counters accumulate.
+        if self._truth.unstable_t_s is None and self._warn_unstable():
+            self._truth.unstable_t_s = self.t_s
         self._read_contacts()
         self._update_truth()
         counts = self.skin.sample(
