@@ -82,16 +82,10 @@ TEST(attention_stream_and_window_match_torch_golden) {
 }
 
 TEST(tick_engine_combines_both) {
-  ModelFile fs = golden("stability_ratio.safetensors");
-  ModelFile fa = golden("adaptation.safetensors");
-  ModelFile fg = golden("initial_grasp.safetensors");
-  auto scorer = StabilityScorer::from_tensors(fs.tensors, fs.metadata);
-  auto policy = AttentionPolicy::from_tensors(fa.tensors, fa.metadata);
-  auto grasp = Mlp::from_tensors(fg.tensors, fg.metadata);
-  TickEngine engine(scorer, policy, grasp);
-  const Tensor& x = fs.tensors.at("golden.x");
-  const Tensor& seq = fa.tensors.at("golden.seq");
-  const Tensor& gx = fg.tensors.at("golden.x");
+  GoldenEngine g;
+  const auto &fs = g.fs, &fa = g.fa, &fg = g.fg;
+  const Tensor &x = g.x, &seq = g.seq, &gx = g.gx;
+  TickEngine& engine = g.engine;
   double out[TickEngine::kOutSize];
   for (int t = 0; t < 10; ++t) {
     engine.tick(x.as<double>() + t * x.shape[1], seq.as<float>() + t * seq.shape[1],

@@ -53,16 +53,12 @@ TEST(core_is_built_with_the_malloc_guard) {
 }
 
 TEST(per_call_methods_allocate_nothing) {
-  ModelFile fs = golden("stability_ratio.safetensors");
-  ModelFile fa = golden("adaptation.safetensors");
-  ModelFile fg = golden("initial_grasp.safetensors");
-  auto scorer = StabilityScorer::from_tensors(fs.tensors, fs.metadata);
-  auto policy = AttentionPolicy::from_tensors(fa.tensors, fa.metadata);
-  auto grasp = Mlp::from_tensors(fg.tensors, fg.metadata);
-  TickEngine engine(scorer, policy, grasp);
-  const Tensor& x = fs.tensors.at("golden.x");
-  const Tensor& seq = fa.tensors.at("golden.seq");
-  const Tensor& gx = fg.tensors.at("golden.x");
+  GoldenEngine g;
+  auto& scorer = g.scorer;
+  auto& policy = g.policy;
+  auto& grasp = g.grasp;
+  const Tensor &x = g.x, &seq = g.seq, &gx = g.gx;
+  TickEngine& engine = g.engine;
   double out[TickEngine::kOutSize];
   float y = 0.0f;
   double sink = 0.0;
