@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agpt.control.config import ControllerConfig
+from agpt.control.config import ControllerConfig, load_config
 from agpt.control.episode import SimEpisode, load_engine, make_sim
 from agpt.control.loop import Controller
 from agpt.sim.disturbances import Pour, Push
@@ -60,10 +60,11 @@ def main() -> None:
     parser.add_argument(
         "--out", type=Path, default=ROOT / "build" / "bench" / "bench_controller.json"
     )
+    parser.add_argument("--config", type=Path, help="TOML with a [controller] table")
     args = parser.parse_args()
 
     duration = args.minutes * 60.0
-    cfg = ControllerConfig()
+    cfg = load_config(args.config) if args.config else ControllerConfig()
     ep = SimEpisode(args.object, disturbances=list(disturbances(args.minutes)), duration_s=duration)
     world, backend = make_sim(ep)
     n_ticks = int(duration * cfg.rate_hz) + 16

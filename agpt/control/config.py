@@ -60,7 +60,8 @@ class ControllerConfig:
     max_dtheta_per_tick: float = _f(1.0, 0.01, 100.0, "rate limit on opening corrections")
     # The policy's dtheta is mostly the servo's steady deflection (command - measured), so on a
     # rigid object it sets a force, and in grips firmer than any demonstration it asked for
-    # more: the perfume went from 1.2 to 12.5 N within 0.3 s of adapting. Loosening stays free.
+    # more: the perfume went from 1.2 to 10.7 N within 0.3 s of adapting (docs/controller.md).
+    # Loosening stays free.
     adapt_force_ratio_max: float = _f(
         3.0, 1.0, 1000.0, "ADAPT closes no further once the grip force is this x its value at entry"
     )

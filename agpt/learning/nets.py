@@ -261,8 +261,8 @@ class AttentionPolicyNet(_Scaled):
 
         Equal to ``forward(x)[:, -1]`` but computes only the receptive field, as the C++ core
         does: the input is cut to its last ``receptive_field`` steps and block b evaluates only
-        the (n_blocks - 1 - b) * (window - 1) + 1 positions the blocks above it read. Training
-        on windows is about 1.5x faster per epoch for it (3.7 vs 5.5 s, measured in one process)."""
+        the (n_blocks - 1 - b) * (window - 1) + 1 positions the blocks above it read, which is
+        what makes the paper's 100 epochs fit the training time budget."""
         c = self.config
         t = x.shape[1]
         rf = min(t, c.receptive_field)
