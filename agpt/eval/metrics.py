@@ -65,12 +65,16 @@ def _run_start(arm: np.ndarray, cond: np.ndarray) -> int | None:
     return None
 
 
-def dropped_mask(s: Series) -> np.ndarray:
-    k = drop_index(s)
-    out = np.zeros(s.t_s.size, dtype=bool)
+def _from_tick(n: int, k: int | None) -> np.ndarray:
+    """[n] booleans, True from tick ``k`` on (all False for None): a latched event's mask."""
+    out = np.zeros(n, dtype=bool)
     if k is not None:
         out[k:] = True
     return out
+
+
+def dropped_mask(s: Series) -> np.ndarray:
+    return _from_tick(s.t_s.size, drop_index(s))
 
 
 def crush_index(s: Series) -> int | None:
@@ -87,11 +91,7 @@ def crush_index(s: Series) -> int | None:
 
 
 def crushed_mask(s: Series) -> np.ndarray:
-    k = crush_index(s)
-    out = np.zeros(s.t_s.size, dtype=bool)
-    if k is not None:
-        out[k:] = True
-    return out
+    return _from_tick(s.t_s.size, crush_index(s))
 
 
 def gripped_mask(s: Series) -> np.ndarray:

@@ -568,22 +568,12 @@ def plot_table1(data: dict[str, Any], path: Path) -> Path:
     paper_wo = [r["paper_without_g"] for r in rows]
     xs = x + (len(ctrls) / 2) * width
     if any(p is not None for p in paper_w):
-        ax.scatter(
-            xs,
-            [p if p is not None else np.nan for p in paper_w],
-            marker="^",
-            color="k",
-            zorder=3,
-            label="paper, with adaptation",
-        )
-        ax.scatter(
-            xs,
-            [p if p is not None else np.nan for p in paper_wo],
-            marker="v",
-            color="0.5",
-            zorder=3,
-            label="paper, without",
-        )
+        for values, marker, color, label in (
+            (paper_w, "^", "k", "paper, with adaptation"),
+            (paper_wo, "v", "0.5", "paper, without"),
+        ):
+            ys = [p if p is not None else np.nan for p in values]
+            ax.scatter(xs, ys, marker=marker, color=color, zorder=3, label=label)
     for i, r in enumerate(rows):
         if r["limit_g"]:
             ax.hlines(
