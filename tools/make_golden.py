@@ -12,6 +12,7 @@ model with the core's own reader and must reproduce the outputs: 1e-9 relative f
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -23,32 +24,20 @@ from agpt.learning.export import export_adaptation, export_initial_grasp, export
 from agpt.learning.nets import AttentionConfig, AttentionPolicyNet, InitialGraspMlp, MlpConfig
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # the golden inputs come from the tests' helpers
+
+from tests.core.helpers import randomise_weights, samples_near, synthetic_gmm  # noqa: E402
 
 
 def _add_golden(path: Path, golden: dict[str, np.ndarray]) -> None:
     tensors = load_file(str(path))
     meta = read_metadata(path)
-    meta["agpt.created"] = "golden"  # keep the files byte-stable across regenerations
+    meta["agpt.created"] = "golden"  # same tensors and metadata at every regeneration
     tensors.update({f"golden.{k}": np.ascontiguousarray(v) for k, v in golden.items()})
     save_file(tensors, str(path), metadata=meta)
 
 
-def _randomise(module: torch.nn.Module, seed: int) -> None:
-    g = torch.Generator().manual_seed(seed)
-    with torch.no_grad():
-        for p in module.parameters():
-            p.copy_(
-                torch.randn(p.shape, generator=g)
-                * (0.5 if p.ndim == 1 else 1.0 / p.shape[-1] ** 0.5)
-            )
-
-
 def make_gmm(out: Path) -> None:
-    import sys
-
-    sys.path.insert(0, str(ROOT))
-    from tests.core.helpers import samples_near, synthetic_gmm
-
     d = 8
     stable = synthetic_gmm(2, d, seed=1, condition=1e6)
     unstable = synthetic_gmm(3, d, seed=2, condition=1e3)
@@ -89,7 +78,7 @@ def make_mlp(out: Path) -> None:
     net = InitialGraspMlp(
         MlpConfig(d_in=33, hidden=(16, 16), activation="gelu", skip_input=32)
     ).eval()
-    _randomise(net, 1)
+    randomise_weights(net, 1)
     net.set_normalisation(torch.rand(33) * 100, torch.rand(33) * 50 + 1, [400.0], [50.0])
     x = np.random.default_rng(1).uniform(0, 300, size=(16, 33)).astype(np.float32)
     with torch.no_grad():
@@ -103,7 +92,7 @@ def make_attention(out: Path) -> None:
         d_in=10, d_model=16, n_heads=2, n_blocks=2, d_ff=32, window=4, head_hidden=(8,)
     )
     net = AttentionPolicyNet(cfg).eval()
-    _randomise(net, 2)
+    randomise_weights(net, 2)
     net.set_normalisation(torch.randn(10), torch.rand(10) + 0.5, [0.5], [2.0])
     seq = (np.random.default_rng(2).normal(size=(30, 10)) * 3).astype(np.float32)
     with torch.no_grad():

@@ -37,7 +37,10 @@ def synthetic_gmm(k: int, d: int, seed: int, condition: float = 1e3) -> Any:
 def samples_near(gmm: Any, n: int, seed: int) -> np.ndarray:
     """Points drawn from the mixture plus a few far away (tails matter for the log-sum-exp)."""
     rng = np.random.default_rng(seed)
-    x, _ = gmm.sample(n)
+    # Drawn with our own generator: GaussianMixture.sample uses the estimator's random_state
+    # (None here), which made the golden vectors differ at every regeneration.
+    comp = rng.choice(len(gmm.weights_), size=n, p=gmm.weights_)
+    x = np.stack([rng.multivariate_normal(gmm.means_[c], gmm.covariances_[c]) for c in comp])
     far = rng.normal(scale=20.0, size=(max(2, n // 10), x.shape[1]))
     return np.ascontiguousarray(np.vstack([x, far]))
 
@@ -51,3 +54,17 @@ def assert_rel_close(actual: np.ndarray, expected: np.ndarray, rel: float) -> No
     assert err.max() <= rel, (
         f"relative error {err.max():.3e} at {worst}: {actual.flat[worst]} vs {expected.flat[worst]}"
     )
+
+
+def randomise_weights(module: Any, seed: int) -> None:
+    """Non-trivial weights everywhere (LayerNorm gains and biases included), seeded: the parity
+    tests and tools/make_golden.py's golden networks."""
+    import torch
+
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in module.parameters():
+            p.copy_(
+                torch.randn(p.shape, generator=g)
+                * (0.5 if p.ndim == 1 else 1.0 / p.shape[-1] ** 0.5)
+            )

@@ -20,19 +20,9 @@ from agpt.learning.nets import (  # noqa: E402
     InitialGraspMlp,
     MlpConfig,
 )
+from tests.core.helpers import randomise_weights  # noqa: E402
 
 TOL = 1e-5
-
-
-def _randomise(module: torch.nn.Module, seed: int) -> None:
-    """Non-trivial weights everywhere, LayerNorm gains and biases included."""
-    g = torch.Generator().manual_seed(seed)
-    with torch.no_grad():
-        for p in module.parameters():
-            p.copy_(
-                torch.randn(p.shape, generator=g)
-                * (0.5 if p.ndim == 1 else 1.0 / p.shape[-1] ** 0.5)
-            )
 
 
 def _close(a: float | np.ndarray, b: float | np.ndarray, tol: float = TOL) -> None:
@@ -50,7 +40,7 @@ def test_mlp_matches_torch(tmp_path: Path, activation: str, skip: int) -> None:
     net = InitialGraspMlp(
         MlpConfig(d_in=33, hidden=(64, 32), d_out=2, activation=activation, skip_input=skip)
     ).eval()
-    _randomise(net, 1)
+    randomise_weights(net, 1)
     net.set_normalisation(torch.rand(33) * 100, torch.rand(33) * 50 + 1, [400.0, -3.0], [50.0, 2.0])
     path = export_initial_grasp(
         net, tmp_path / "g.safetensors", features=[f"f{i}" for i in range(33)]
@@ -87,7 +77,7 @@ CONFIGS = [
 
 def _policy(cfg: AttentionConfig, seed: int) -> AttentionPolicyNet:
     net = AttentionPolicyNet(cfg).eval()
-    _randomise(net, seed)
+    randomise_weights(net, seed)
     net.set_normalisation(torch.randn(cfg.d_in) * 10, torch.rand(cfg.d_in) * 5 + 0.5, [1.5], [3.0])
     return net
 
