@@ -334,14 +334,13 @@ def train_all(
     feats = load_episode_features(data_dir, cfg.calibration_ticks)
     sc = cfg.stability
     gc = cfg.grasp
-    sets = load_sets(
-        data_dir,
-        feats,
-        cfg.adaptation.window_steps,
-        sc.negatives,
-        sc.slip_mm_s,
-        gc,
-    )
+
+    def sets_of(directory: Path, features: EpisodeFeatures) -> Sets:  # training and test alike
+        return load_sets(
+            directory, features, cfg.adaptation.window_steps, sc.negatives, sc.slip_mm_s, gc
+        )
+
+    sets = sets_of(data_dir, feats)
     val_objs = choose_val_objects(list(feats.objects.values()), cfg.val_objects, cfg.seed)
     report: dict[str, Any] = {
         "data": str(data_dir),
@@ -357,14 +356,7 @@ def train_all(
     test = None
     if test_dir is not None:
         tf = load_episode_features(test_dir, cfg.calibration_ticks)
-        test = load_sets(
-            test_dir,
-            tf,
-            cfg.adaptation.window_steps,
-            sc.negatives,
-            sc.slip_mm_s,
-            gc,
-        )
+        test = sets_of(test_dir, tf)
         report["test_objects"] = sorted(set(tf.objects.values()))
 
     # Initial grasp: validation = held-out objects (the groups given to the fit are episodes,
