@@ -56,9 +56,109 @@ class PhysicsConfig:
 
 
 def pad_spring_n_per_m(obj: ObjectSpec, cfg: PhysicsConfig) -> float:
-    """Per-pad spring: object wall and skins in series across the grip = 2 springs in series."""
+    """Per-pad spring: object wall and skins in series across the grip = 2 springs in series.
+
+    The initial (small-squeeze) stiffness; a wall with a crush force softens past it
+    (:class:`WallCurve`)."""
     across = 1.0 / (1.0 / obj.wall_stiffness_n_per_mm + 1.0 / cfg.skin_stiffness_n_per_mm)
     return 2.0 * across * 1000.0
+
+
+@dataclass(frozen=True, slots=True)
+class WallShape:
+    """Shape of a thin wall's force against squeeze under two opposed pads (docs/simulator.md).
+
+    A thin-walled shell (PET or HDPE bottle, paperboard can) loaded across by two small pads is
+    linear at first, then softens as the load spreads into bending of the shell, reaches a limit
+    load and snaps through into a dent, after which it carries much less (the limit-point
+    behaviour of shells under concentrated loads; Calladine, *Theory of Shell Structures*, 1983,
+    ch. 13 and 18; Yamaki, *Elastic Stability of Circular Cylindrical Shells*, 1984). The curve
+    here is that shape with the catalog's ``wall_stiffness_n_per_mm`` as the initial slope and
+    its ``crush_force_n`` as the limit load:
+
+    * up to the peak, F = F_peak (2u - u^2) with u = squeeze / x_peak and x_peak = 2 F_peak / k0
+      (a parabola: slope k0 at zero, zero at the peak; the slope is down to 45 % of k0 at 95 %
+      of the peak);
+    * past the peak the wall dents: F falls linearly to ``dented_fraction`` x F_peak over
+      ``dent_u`` x x_peak, then stays there.
+
+    The shape numbers are documented defaults, not fitted to a measured object.
+    """
+
+    dented_fraction: float = 0.3
+    dent_u: float = 0.5
+
+
+class WallCurve:
+    """Force across the grip against pad deflection for one object: the wall's curve in series
+    with the (linear) skins, tabulated once per trial. Rigid objects (no crush force) are linear.
+    """
+
+    def __init__(
+        self, obj: ObjectSpec, cfg: PhysicsConfig, shape: WallShape | None = None, n: int = 400
+    ) -> None:
+        sh = shape or WallShape()
+        self.k0_n_per_mm = obj.wall_stiffness_n_per_mm
+        self.k_skin_n_per_mm = cfg.skin_stiffness_n_per_mm
+        self.peak_n = obj.crush_force_n
+        self.linear = obj.crush_force_n is None
+        if self.peak_n is None:
+            self.x_peak_mm = math.inf
+            self.pad_mm = self.wall_mm = self.force_n = [0.0, 1.0]
+            return
+        self.x_peak_mm = 2.0 * self.peak_n / self.k0_n_per_mm
+        u_max = 1.0 + sh.dent_u + 2.0
+        wall_mm, force_n, pad_mm = [], [], []
+        for j in range(n + 1):
+            u = u_max * j / n
+            if u <= 1.0:
+                f = self.peak_n * (2.0 * u - u * u)
+            elif u <= 1.0 + sh.dent_u:
+                f = self.peak_n * (1.0 - (1.0 - sh.dented_fraction) * (u - 1.0) / sh.dent_u)
+            else:
+                f = self.peak_n * sh.dented_fraction
+            xw = u * self.x_peak_mm
+            wall_mm.append(xw)
+            force_n.append(f)
+            # Each pad's spring takes half the squeeze across the grip (wall + both skins).
+            pad_mm.append(0.5 * (xw + f / self.k_skin_n_per_mm))
+        self.wall_mm, self.force_n, self.pad_mm = wall_mm, force_n, pad_mm
+
+    def wall_peak_pad_mm(self) -> float:
+        """Pad deflection at the limit load (inf for a rigid object)."""
+        if self.linear or self.peak_n is None:
+            return math.inf
+        return 0.5 * (self.x_peak_mm + self.peak_n / self.k_skin_n_per_mm)
+
+    def force_at_pad_n(self, pad_mm: float) -> float:
+        """Grip force (per pad = across) at a pad deflection (mm)."""
+        if self.linear:
+            k = 1.0 / (1.0 / self.k0_n_per_mm + 1.0 / self.k_skin_n_per_mm)
+            return 2.0 * k * max(pad_mm, 0.0)
+        return _interp(pad_mm, self.pad_mm, self.force_n)
+
+    def wall_at_pad_mm(self, pad_mm: float) -> float:
+        """The wall's own squeeze (mm) at a pad deflection."""
+        if self.linear:
+            return 0.0
+        return _interp(pad_mm, self.pad_mm, self.wall_mm)
+
+
+def _interp(x: float, xs: list[float], ys: list[float]) -> float:
+    """Piecewise-linear interpolation, clamped at both ends, without numpy (per frame)."""
+    if x <= xs[0]:
+        return ys[0]
+    if x >= xs[-1]:
+        return ys[-1] + (x - xs[-1]) * (ys[-1] - ys[-2]) / max(xs[-1] - xs[-2], 1e-12)
+    lo, hi = 0, len(xs) - 1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if xs[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    w = (x - xs[lo]) / max(xs[hi] - xs[lo], 1e-12)
+    return ys[lo] + w * (ys[hi] - ys[lo])
 
 
 def build_mjcf(

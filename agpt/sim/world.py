@@ -23,7 +23,7 @@ from agpt.hardware.errors import HardwareError
 from agpt.sim.catalog import ObjectSpec
 from agpt.sim.disturbances import Disturbance, DisturbanceSet
 from agpt.sim.gripper import GripperConfig, SimGripper
-from agpt.sim.model import PhysicsConfig, build_mjcf
+from agpt.sim.model import PhysicsConfig, WallCurve, build_mjcf
 from agpt.sim.skin import N_PAD_TAXELS, SkinConfig, SkinModel
 
 F64 = npt.NDArray[np.float64]
@@ -75,7 +75,7 @@ class SimTruth:
     on_table: bool
     dropped: bool  # latched
     drop_t_s: float | None
-    crushed: bool  # latched: squeeze exceeded the object's crush_force_n
+    crushed: bool  # latched: the wall was squeezed past its limit load (crush_force_n)
     object_pos_m: tuple[float, float, float]
     #: Latched: when MuJoCo found NaN/huge accelerations or velocities and reset its state (the
     #: frame after it, at most 6.25 ms late); nothing after it is physics
@@ -376,6 +376,14 @@ class SimWorld:
         self.gripper = SimGripper(self, self.gripper_config)
         self.tactile = SimTactile(self, self.tactile_config)
         self.arm = SimArm(self)
+        # A wall with a crush force softens towards it (WallCurve): the pad springs' stiffness
+        # is set once per frame to the curve's secant at the present deflection (quasi-static;
+        # the squeeze changes little within 6 ms).
+        self.wall = WallCurve(obj, self.physics)
+        self._pad_jnt = [m.joint(f"pad{i}").id for i in range(N_FINGERS)]
+        self._pad_qadr = [int(m.jnt_qposadr[j]) for j in self._pad_jnt]
+        self._jnt_stiffness = m.jnt_stiffness
+        self._pad_k0 = [float(m.jnt_stiffness[j]) for j in self._pad_jnt]
         #: Called after every frame with the world (scenario scripts, recorders).
         self.on_frame: list[Callable[[SimWorld], None]] = []
 
@@ -590,6 +598,8 @@ class SimWorld:
         # Once per frame, not per physics step: the warning counters accumulate.
         if self._truth.unstable_t_s is None and self._warn_unstable():
             self._truth.unstable_t_s = self.t_s
+        if not self.wall.linear:
+            self._soften_walls()
         self._read_contacts()
         self._update_truth()
         counts = self.skin.sample(
@@ -607,13 +617,23 @@ class SimWorld:
         for cb in self.on_frame:
             cb(self)
 
+    def _soften_walls(self) -> None:
+        """Per frame: each pad spring's stiffness = the wall curve's secant at its deflection;
+        a wall pushed past its limit load is crushed (latched)."""
+        qpos, wall = self.data.qpos, self.wall
+        for j, qa, k0 in zip(self._pad_jnt, self._pad_qadr, self._pad_k0, strict=True):
+            pad_mm = -float(qpos[qa]) * 1000.0
+            if pad_mm <= 1e-3:
+                self._jnt_stiffness[j] = k0
+                continue
+            self._jnt_stiffness[j] = wall.force_at_pad_n(pad_mm) / (pad_mm / 1000.0)
+            if wall.wall_at_pad_mm(pad_mm) > wall.x_peak_mm:
+                self._truth.crushed = True
+
     def _update_truth(self) -> None:
         tr, tc = self._truth, self.truth_config
         n0, n1 = tr.normal.tolist()
         c0, c1 = n0 > tc.contact_threshold_n, n1 > tc.contact_threshold_n
-        crush = self.object.crush_force_n
-        if crush is not None and max(n0, n1) > crush:
-            tr.crushed = True
         rel, rmat = self._relative_pose()
         if c0 and c1:
             tr.settle += 1
