@@ -4,6 +4,7 @@ Load models with :func:`load_stability`, :func:`load_initial_grasp`, :func:`load
 run a control tick with :class:`TickEngine`. Model files are described in docs/model_files.md.
 """
 
+from importlib.resources import files
 from pathlib import Path
 
 from agpt.core._native import native
@@ -19,8 +20,18 @@ from agpt.core.models import (
     read_metadata,
 )
 
-#: The shipped models (placeholders until trained ones land).
-MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
+
+def _shipped_models() -> Path:
+    """The wheel's copy (``agpt/models``, package data) or, in a source checkout or an editable
+    install, the top-level ``models/`` it is made from."""
+    packaged = Path(str(files("agpt") / "models"))
+    if packaged.is_dir():
+        return packaged
+    return Path(__file__).resolve().parents[2] / "models"
+
+
+#: The shipped models; ``--models DIR`` overrides them on every command.
+MODELS_DIR = _shipped_models()
 
 
 def build_info() -> dict[str, str]:

@@ -204,7 +204,12 @@ def _run_one(spec: Any) -> tuple[Any, pa.Table, dict[str, Any]]:
     return spec, r.table, r.info
 
 
-def _results(specs: Sequence[Any], workers: int) -> Iterator[tuple[Any, pa.Table, dict[str, Any]]]:
+def _results(
+    specs: Sequence[Any], workers: int, executor: Any = None
+) -> Iterator[tuple[Any, pa.Table, dict[str, Any]]]:
+    if executor is not None:  # an agpt.executors.Executor (process pool or Ray), in protocol order
+        yield from executor.map(_run_one, specs)
+        return
     if workers <= 1:
         for s in specs:
             yield _run_one(s)
@@ -224,10 +229,13 @@ def build_datasets(
     workers: int = 2,
     progress: Callable[[int, dict[str, int]], None] | None = None,
     overwrite: bool = False,
+    executor: Any = None,
 ) -> dict[str, Any]:
     """Run the protocol and write the three sets, the episodes and the card; returns the card.
 
-    ``progress(n_done, counts_so_far)`` is called after every trial.
+    ``progress(n_done, counts_so_far)`` is called after every trial. ``executor`` (an
+    :class:`agpt.executors.Executor`) runs the trials instead of a pool of ``workers``; the
+    output is the same either way.
     """
     from agpt.demo.trial import TRIAL_COLUMNS
 
@@ -263,7 +271,7 @@ def build_datasets(
     seg_lengths: dict[str, list[int]] = defaultdict(list)
     sim_s = 0.0
     try:
-        for n, (spec, table, info) in enumerate(_results(specs, workers), start=1):
+        for n, (spec, table, info) in enumerate(_results(specs, workers, executor), start=1):
             if spec.object not in train or spec.object in test:
                 raise DatasetError(f"trial {spec.trial_index}: object {spec.object!r} not allowed")
             sim_s += float(info["duration_s"])

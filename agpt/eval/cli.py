@@ -1,10 +1,12 @@
 """``agpt-eval``: the Table I protocol, the disturbance suite and the report, in one command.
 
-    agpt-eval run [--objects FILE] [--seeds 3] [--jobs 2] [--out docs/report] [--models DIR]
+    agpt-eval run [--objects FILE] [--seeds 3] [--jobs 2] [--out report] [--models DIR]
     agpt-eval tune [--train-objects FILE] [--jobs 2]      # re-tune the slip servo (training set)
-    agpt-eval report [--results docs/report/results.json] # re-render without re-running
+    agpt-eval report [--results report/results.json]     # re-render without re-running
 
-``run`` is the default when no subcommand is given. See docs/evaluation.md.
+``run`` is the default when no subcommand is given. Outputs go under the working directory
+(``report/``) unless ``--out`` says otherwise; ``--executor ray`` runs the sweep on Ray. See
+docs/evaluation.md.
 """
 
 from __future__ import annotations
@@ -30,13 +32,18 @@ from agpt.eval.report import (
     write_report,
     write_text_outputs,
 )
-from agpt.eval.runner import run_all, stderr_progress
+from agpt.eval.runner import run_all
 from agpt.eval.slip_servo import SlipServoParams
 from agpt.eval.suite import cases_by_name, suite_spec
-from agpt.eval.tune import TUNED_FILE, load_tuned, save_tuned, tune
+from agpt.eval.tune import TUNED_FILE, load_tuned, save_tuned, tune, tune_size
+from agpt.executors import Executor, ExecutorError, add_executor_args, make_executor
+from agpt.progress import JobProgress
 from agpt.sim.catalog import ObjectSpec, resolve_objects
 
-DEFAULT_OUT = Path(__file__).resolve().parents[2] / "docs" / "report"
+#: Under the working directory, never inside the installed package.
+DEFAULT_OUT = Path("report")
+#: Where ``agpt-eval tune`` writes by default (``run --servo`` reads the shipped TUNED_FILE).
+DEFAULT_TUNE_OUT = DEFAULT_OUT / TUNED_FILE.name
 POUR_RATE_G_S = 20.0
 POUR_START_S = 1.0
 TYPICAL_SEED = 0
@@ -162,9 +169,29 @@ def pick_typical(
     }
 
 
+def open_executor(args: argparse.Namespace) -> Executor:
+    try:
+        return make_executor(args.executor, jobs=max(1, args.jobs), ray_address=args.ray_address)
+    except ExecutorError as exc:
+        raise EvalError(str(exc)) from exc
+
+
+def run_tune(
+    train: dict[str, ObjectSpec], args: argparse.Namespace, executor: Executor
+) -> tuple[Any, int]:
+    """The slip servo's grid search with a progress bar; (result, retried runs)."""
+    with JobProgress(tune_size(train), "tune", quiet=args.quiet) as bar:
+        res = tune(
+            train,
+            pour_rate_g_s=args.pour_rate,
+            executor=executor,
+            progress=bar.run_result,
+        )
+    return res, bar.retried
+
+
 def evaluate(args: argparse.Namespace, argv: Sequence[str]) -> dict[str, Any]:
     t0 = time.perf_counter()
-    load = os.getloadavg() if hasattr(os, "getloadavg") else (0.0, 0.0, 0.0)
     objects = load_catalog(args.objects, args.object)
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     bad = [c for c in controllers if c not in CONTROLLERS]
@@ -172,14 +199,36 @@ def evaluate(args: argparse.Namespace, argv: Sequence[str]) -> dict[str, Any]:
         raise EvalError(f"unknown controller(s) {bad} (known: {', '.join(CONTROLLERS)})")
     models_dir = Path(args.models)
     models = model_info(models_dir)
+    executor = open_executor(args)
+    try:
+        return _evaluate_on(executor, args, argv, t0, objects, controllers, models_dir, models)
+    finally:
+        executor.close()
+
+
+def _evaluate_on(
+    executor: Executor,
+    args: argparse.Namespace,
+    argv: Sequence[str],
+    t0: float,
+    objects: dict[str, ObjectSpec],
+    controllers: list[str],
+    models_dir: Path,
+    models: dict[str, dict[str, Any]],
+) -> dict[str, Any]:
+    from agpt.core import MODELS_DIR
+
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (0.0, 0.0, 0.0)
     jobs = max(1, args.jobs)
+    out = Path(args.out)
     tuning: dict[str, Any] | None
+    retried = 0
     if args.tune:
         train = load_catalog(args.train_objects)
-        res = tune(train, pour_rate_g_s=args.pour_rate, jobs=jobs, progress=stderr_progress("tune"))
-        save_tuned(res, Path(args.servo))
+        res, retried = run_tune(train, args, executor)
+        saved = save_tuned(res, out / TUNED_FILE.name)
         servo, tuning = res.params, res.as_json()
-        source = f"tuned now on {args.train_objects}, saved to {args.servo}"
+        source = f"tuned now on {args.train_objects}, saved to {saved}"
     else:
         try:
             servo, tuning = load_tuned(Path(args.servo))
@@ -198,12 +247,17 @@ def evaluate(args: argparse.Namespace, argv: Sequence[str]) -> dict[str, Any]:
             suite_seeds=args.suite_seeds,
             cases=args.cases.split(",") if args.cases else None,
             pour_rate_g_s=args.pour_rate,
-            models_dir=str(models_dir.resolve()),
+            # "" = the shipped models, found by each worker itself (on a cluster node too)
+            models_dir=""
+            if models_dir.resolve() == MODELS_DIR.resolve()
+            else str(models_dir.resolve()),
             servo=servo,
         )
     except ValueError as exc:
         raise EvalError(str(exc)) from exc
-    runs = run_all(specs, jobs=jobs, progress=None if args.quiet else stderr_progress("eval"))
+    with JobProgress(len(specs), "eval", quiet=args.quiet) as bar:
+        runs = run_all(specs, executor=executor, progress=bar.run_result)
+    retried += bar.retried
     typical = pick_typical(runs, objects)
     for r in runs:
         r.pop("series", None)
@@ -219,6 +273,8 @@ def evaluate(args: argparse.Namespace, argv: Sequence[str]) -> dict[str, Any]:
         "pour_start_s": POUR_START_S,
         "max_force_n": MAX_FORCE_N,
         "jobs": jobs,
+        "executor": executor.describe(),
+        "retried_runs": retried,
         "cpu_count": os.cpu_count(),
         "load_average": f"{load[0]:.1f}",
         "runs": len(runs),
@@ -237,7 +293,6 @@ def evaluate(args: argparse.Namespace, argv: Sequence[str]) -> dict[str, Any]:
         after[k]["sha256"] != v["sha256"] for k, v in models.items()
     )
     data = build_report_data(runs, meta, typical)
-    out = Path(args.out)
     write_report(data, out)
     # The wall time includes the plots: measured after writing them, then the text rewritten.
     data["meta"]["wall_s"] = time.perf_counter() - t0
@@ -259,11 +314,16 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
     p.add_argument("--pour-rate", type=float, default=POUR_RATE_G_S, help="g/s")
     p.add_argument("--models", default=str(MODELS_DIR), help="directory with the three models")
-    p.add_argument("--servo", default=str(TUNED_FILE), help="tuned slip servo parameters (JSON)")
-    p.add_argument("--tune", action="store_true", help="re-tune the slip servo first")
+    p.add_argument(
+        "--servo", default=str(TUNED_FILE), help="tuned slip servo parameters (default: shipped)"
+    )
+    p.add_argument(
+        "--tune", action="store_true", help="re-tune the slip servo first (saved in --out)"
+    )
     p.add_argument("--train-objects", default="train", help="catalog for --tune (training only)")
-    p.add_argument("--out", default=str(DEFAULT_OUT), help="report directory")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--out", default=str(DEFAULT_OUT), help="report directory (./report)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or per-run lines")
+    add_executor_args(p)
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -275,7 +335,13 @@ def make_parser() -> argparse.ArgumentParser:
     t.add_argument("--train-objects", default="train")
     t.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     t.add_argument("--pour-rate", type=float, default=POUR_RATE_G_S)
-    t.add_argument("--servo", default=str(TUNED_FILE), help="where to write the parameters")
+    t.add_argument(
+        "--servo",
+        default=str(DEFAULT_TUNE_OUT),
+        help=f"where to write the parameters ({DEFAULT_TUNE_OUT}; shipped: {TUNED_FILE})",
+    )
+    t.add_argument("--quiet", action="store_true", help="no progress bar or per-run lines")
+    add_executor_args(t)
     rep = sub.add_parser("report", help="re-render the report from results.json")
     rep.add_argument("--results", default=str(DEFAULT_OUT / RESULTS_JSON))
     rep.add_argument("--out", default="")
@@ -297,12 +363,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         if args.cmd == "tune":
             train = load_catalog(args.train_objects)
-            res = tune(
-                train,
-                pour_rate_g_s=args.pour_rate,
-                jobs=max(1, args.jobs),
-                progress=stderr_progress("tune"),
-            )
+            with open_executor(args) as executor:
+                res, _ = run_tune(train, args, executor)
             path = save_tuned(res, Path(args.servo))
             print(
                 f"slip servo: slip_threshold {res.params.slip_threshold}, hold_gain_units "

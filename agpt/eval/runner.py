@@ -1,4 +1,5 @@
-"""Running many :class:`~agpt.eval.protocol.RunSpec` s: in this process or in a process pool.
+"""Running many :class:`~agpt.eval.protocol.RunSpec` s on an :mod:`agpt.executors` executor:
+this process, a process pool or Ray.
 
 Specs are picklable data; each worker builds its world and engine itself. A run that raises is
 recorded as a result with an ``error`` field instead of stopping the evaluation, so that one
@@ -7,15 +8,12 @@ broken object shows in the report rather than hiding everything else.
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import sys
-import time
 import traceback
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
 from agpt.eval.protocol import RunSpec, run_spec
+from agpt.executors import Executor, ProcessExecutor
 
 Progress = Callable[[int, int, dict[str, Any]], None]
 
@@ -37,42 +35,30 @@ def safe_run(spec: RunSpec) -> dict[str, Any]:
         }
 
 
-def stderr_progress(prefix: str) -> Progress:
-    t0 = time.perf_counter()
-
-    def report(done: int, total: int, result: dict[str, Any]) -> None:
-        dt = time.perf_counter() - t0
-        tag = "ERROR " + result["error"] if "error" in result else result.get("outcome", "")
-        print(
-            f"\r{prefix} {done}/{total} ({dt:5.0f} s) {result['key']}: {tag}".ljust(100)[:100],
-            end="" if done < total else "\n",
-            file=sys.stderr,
-            flush=True,
-        )
-
-    return report
-
-
 def run_all(
-    specs: Sequence[RunSpec], *, jobs: int = 1, progress: Progress | None = None
+    specs: Sequence[RunSpec],
+    *,
+    jobs: int = 1,
+    progress: Progress | None = None,
+    executor: Executor | None = None,
 ) -> list[dict[str, Any]]:
-    """Results in the order of ``specs``. ``jobs`` > 1 uses a spawn-context process pool; the
-    longest runs are submitted first so that the workers finish together."""
+    """Results in the order of ``specs``, each exactly once. Without an ``executor``, ``jobs`` > 1
+    uses a spawn-context process pool. The longest runs are submitted first so that the workers
+    finish together. A run re-run after its worker died carries ``attempts`` (> 1)."""
     total = len(specs)
     results: list[dict[str, Any] | None] = [None] * total
     order = sorted(range(total), key=lambda i: -specs[i].max_duration_s)
-    if jobs <= 1 or total <= 1:
-        for done, i in enumerate(order, 1):
-            results[i] = safe_run(specs[i])
-            if progress:
-                progress(done, total, results[i] or {})
-    else:
-        ctx = mp.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-            futures = {pool.submit(safe_run, specs[i]): i for i in order}
-            for done, fut in enumerate(as_completed(futures), 1):
-                i = futures[fut]
-                results[i] = fut.result()
-                if progress:
-                    progress(done, total, results[i] or {})
+    ex = executor if executor is not None else ProcessExecutor(jobs)
+    for done, d in enumerate(ex.run(safe_run, specs, order), 1):
+        if results[d.index] is not None:  # an executor must never hand a run back twice
+            raise RuntimeError(f"run {specs[d.index].key()} came back twice")
+        row = d.value
+        if d.attempts > 1:
+            row["attempts"] = d.attempts
+        results[d.index] = row
+        if progress:
+            progress(done, total, row)
+    missing = [specs[i].key() for i, r in enumerate(results) if r is None]
+    if missing:
+        raise RuntimeError(f"{len(missing)} run(s) never came back: {missing[:5]}")
     return [r for r in results if r is not None]

@@ -26,13 +26,15 @@ from agpt.eval.protocol import MAX_FORCE_N, RunSpec, pour_spec
 from agpt.eval.runner import Progress, run_all
 from agpt.eval.slip_servo import SlipServoParams
 from agpt.eval.suite import cases_by_name, suite_spec
+from agpt.executors import Executor
 from agpt.sim.catalog import ObjectSpec, load_builtin_objects
 
 THRESHOLDS = (0.005, 0.01, 0.02, 0.04)
 HOLD_GAINS = (8.0, 16.0, 32.0, 64.0)
 TUNE_CASE = "pull_ramp_2w"
 TIE = 0.01
-#: The tuned parameters shipped with the evaluation (written by ``agpt-eval tune``).
+#: The tuned parameters shipped with the evaluation (read by ``agpt-eval run``; regenerate in a
+#: checkout with ``agpt-eval tune --servo agpt/eval/slip_servo_tuned.json``).
 TUNED_FILE = Path(__file__).with_name("slip_servo_tuned.json")
 
 
@@ -107,6 +109,11 @@ def grid_specs(
     return out
 
 
+def tune_size(objects: dict[str, ObjectSpec]) -> int:
+    """How many runs :func:`tune` makes on ``objects`` (a pour and a pull per grid point)."""
+    return len(THRESHOLDS) * len(HOLD_GAINS) * len(objects) * 2
+
+
 def score_runs(runs: list[dict[str, Any]], limits: dict[str, float]) -> dict[str, Any]:
     vals: list[float] = []
     ratios: list[float] = []
@@ -137,10 +144,12 @@ def tune(
     jobs: int = 1,
     seed: int = 0,
     progress: Progress | None = None,
+    executor: Executor | None = None,
 ) -> TuneResult:
+    """``executor`` (default: a pool of ``jobs`` processes) runs the grid."""
     check_training_only(objects)
     pairs = grid_specs(objects, pour_rate_g_s=pour_rate_g_s, seed=seed)
-    results = run_all([s for _, s in pairs], jobs=jobs, progress=progress)
+    results = run_all([s for _, s in pairs], jobs=jobs, progress=progress, executor=executor)
     limits = {n: o.holding_limit_g(MAX_FORCE_N) for n, o in objects.items()}
     by_params: dict[tuple[float, float], list[dict[str, Any]]] = {}
     for (params, _), r in zip(pairs, results, strict=True):
@@ -159,7 +168,8 @@ def tune(
     return TuneResult(params, grid, sorted(objects), pour_rate_g_s, seed)
 
 
-def save_tuned(result: TuneResult, path: Path = TUNED_FILE) -> Path:
+def save_tuned(result: TuneResult, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result.as_json(), indent=1) + "\n", encoding="utf-8")
     return path
 

@@ -1,0 +1,220 @@
+"""The executors behind ``--executor process|ray``: every item exactly once, a worker killed
+mid-item is replaced and its item re-run and reported, a raising run is an error row, and the
+same seeds give the same evaluation and the same datasets on the process pool and on Ray."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from agpt.eval import cli
+from agpt.eval.runner import run_all
+from agpt.executors import (
+    Done,
+    Executor,
+    ExecutorError,
+    ProcessExecutor,
+    RayExecutor,
+    make_executor,
+)
+from agpt.progress import JobProgress
+
+pytestmark = pytest.mark.sim
+
+NO_RAY = "the scale extra is not installed (pip install 'agpt[scale]'): Ray executor not tested"
+
+
+def _square(x: int) -> int:
+    return x * x
+
+
+def _fails(x: int) -> int:
+    if x == 2:
+        raise ValueError("item two is broken")
+    return x
+
+
+def _victim(item: tuple[int, str]) -> int:
+    """Item 1 parks its worker the first time (pid in a marker file) until the test kills it."""
+    x, marker = item
+    if x == 1 and not os.path.exists(marker):
+        with open(marker + ".tmp", "w") as f:
+            f.write(str(os.getpid()))
+        os.replace(marker + ".tmp", marker)
+        time.sleep(60)
+    return x * 10
+
+
+def _kill_when_parked(marker: Path, stop: threading.Event) -> threading.Thread:
+    def kill() -> None:
+        while not stop.is_set():
+            if marker.exists():
+                os.kill(int(marker.read_text()), signal.SIGKILL)
+                return
+            time.sleep(0.05)
+
+    t = threading.Thread(target=kill, daemon=True)
+    t.start()
+    return t
+
+
+@pytest.fixture(scope="module")
+def ray_local() -> Iterator[Any]:
+    ray = pytest.importorskip("ray", reason=NO_RAY)
+    ray.init(num_cpus=2, include_dashboard=False, object_store_memory=200 * 2**20)
+    # the test module is not importable on Ray's workers: its functions travel by value
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    yield ray
+    ray.shutdown()
+
+
+@pytest.fixture(params=["process", "ray"])
+def executor(request: pytest.FixtureRequest) -> Iterator[Executor]:
+    if request.param == "process":
+        yield ProcessExecutor(2, start_method="fork")
+        return
+    request.getfixturevalue("ray_local")
+    ex = RayExecutor()
+    yield ex
+    ex.close()
+
+
+def test_every_item_exactly_once_in_either_order(executor: Executor) -> None:
+    items = list(range(9))
+    done = list(executor.run(_square, items, order=items[::-1]))
+    assert sorted(d.index for d in done) == items
+    assert all(d.value == d.index**2 and d.attempts == 1 for d in done)
+    assert list(executor.map(_square, items)) == [i * i for i in items]
+
+
+def test_a_killed_worker_is_replaced_and_its_item_rerun(executor: Executor, tmp_path: Path) -> None:
+    marker = tmp_path / "parked"
+    stop = threading.Event()
+    killer = _kill_when_parked(marker, stop)
+    try:
+        done: list[Done[int]] = list(executor.run(_victim, [(i, str(marker)) for i in range(6)]))
+    finally:
+        stop.set()
+        killer.join(5)
+    assert sorted(d.index for d in done) == list(range(6))  # none lost, none twice
+    assert all(d.value == d.index * 10 for d in done)
+    by_index = {d.index: d for d in done}
+    assert by_index[1].attempts == 2  # reported: the item was started twice
+    if executor.name == "ray":
+        assert sum(d.attempts > 1 for d in done) == 1  # Ray re-runs only the killed task
+
+
+def test_a_raising_item_reaches_the_caller(executor: Executor) -> None:
+    with pytest.raises(ValueError, match="item two is broken"):
+        list(executor.run(_fails, list(range(5))))
+
+
+def test_retries_are_reported_in_the_progress_lines(capsys: pytest.CaptureFixture[str]) -> None:
+    bar = JobProgress(2, "eval", bar=False, stream=sys.stdout)
+    bar.run_result(1, 2, {"key": "a", "outcome": "held"})
+    bar.run_result(2, 2, {"key": "b", "error": "ValueError: x", "attempts": 2})
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("eval 1/2 ") and out[0].endswith("a: held")
+    assert "errors 1" in out[1] and "ERROR ValueError: x" in out[1] and "attempt 2" in out[1]
+    assert (bar.errors, bar.retried) == (1, 1)
+    quiet = JobProgress(1, "eval", quiet=True, stream=sys.stdout)
+    quiet.update("a", "held")
+    assert capsys.readouterr().out == ""
+
+
+def test_bad_executor_options_are_clear_errors() -> None:
+    with pytest.raises(ExecutorError, match="--ray-address needs --executor ray"):
+        make_executor("process", ray_address="auto")
+    with pytest.raises(ExecutorError, match="unknown executor"):
+        make_executor("dask")
+
+
+def test_a_raising_run_is_an_error_row(executor: Executor, tmp_path: Path) -> None:
+    from agpt.eval.protocol import pour_spec
+    from agpt.sim.catalog import load_builtin_objects
+
+    obj = load_builtin_objects("test")["perfume"]
+    good = pour_spec(obj, "no_adapt", 0, rate_g_s=60.0, full_hold_s=0.3)
+    bad = pour_spec(obj, "he_agpt", 0, rate_g_s=60.0, models_dir=str(tmp_path / "none"))
+    rows = run_all([good, bad], executor=executor)
+    assert [r["key"] for r in rows] == [good.key(), bad.key()]
+    assert "error" not in rows[0] and "error" in rows[1]
+
+
+# -- same seeds, same results ---------------------------------------------------------------------
+TIMING = {"wall_s"}
+
+
+def _figures(path: Path) -> dict[str, Any]:
+    data = json.loads((path / "results.json").read_text())
+    for r in data["runs"]:
+        for k in TIMING:
+            r.pop(k, None)
+    meta = data.pop("meta")
+    data["runs_meta"] = (meta["runs"], meta["errors"], meta["sim_s"], meta["retried_runs"])
+    return data
+
+
+def test_evaluation_on_ray_equals_the_process_pool(ray_local: Any, tmp_path: Path) -> None:
+    args = [
+        "run",
+        "--object",
+        "perfume",
+        "--seeds",
+        "1",
+        "--suite-seeds",
+        "1",
+        "--cases",
+        "pull_impulse_2w",
+        "--controllers",
+        "no_adapt,he_agpt",
+        "--pour-rate",
+        "60",
+        "--jobs",
+        "2",
+        "--quiet",
+    ]
+    assert cli.main([*args, "--out", str(tmp_path / "p")]) == 0
+    assert cli.main([*args, "--out", str(tmp_path / "r"), "--executor", "ray"]) == 0
+    p, r = _figures(tmp_path / "p"), _figures(tmp_path / "r")
+    assert len(p["runs"]) == 4 and all("error" not in x for x in p["runs"])
+    assert p == r
+    meta = json.loads((tmp_path / "r" / "results.json").read_text())["meta"]
+    assert meta["executor"].startswith("ray")
+
+
+def _row_hashes(out: Path) -> dict[str, list[str]]:
+    from agpt.data.dataset import SETS
+    from agpt.data.reader import read_log
+
+    hashes = {}
+    for name in (*SETS, "episodes"):
+        table = read_log(out / name).table
+        hashes[name] = [
+            hashlib.sha256(repr(sorted(row.items())).encode()).hexdigest()
+            for row in table.to_pylist()
+        ]
+    return hashes
+
+
+def test_datasets_on_ray_equal_the_process_pool(ray_local: Any, tmp_path: Path) -> None:
+    from agpt.data.dataset import DatasetConfig, build_datasets
+
+    cfg = DatasetConfig(n_trials=6, seed=3)
+    with ProcessExecutor(2, start_method="fork") as pool:
+        build_datasets(tmp_path / "p", cfg, workers=2, executor=pool)
+    with RayExecutor() as ray_ex:
+        build_datasets(tmp_path / "r", cfg, workers=2, executor=ray_ex)
+    p, r = _row_hashes(tmp_path / "p"), _row_hashes(tmp_path / "r")
+    assert all(len(v) > 0 for v in p.values())
+    assert p == r
