@@ -17,6 +17,7 @@ dataset sizes.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -136,7 +137,9 @@ def _epochs(
     g = torch.Generator().manual_seed(seed)
     curves = Curves()
     t0 = time.perf_counter()
-    bar = tqdm(range(epochs), desc=progress, unit="epoch", leave=False)
+    # A bar on a terminal only (disable=None); one line per trained model either way.
+    bar = tqdm(range(epochs), desc=progress, unit="epoch", leave=False, disable=None)
+    shown: dict[str, str] = {}
     for _ in bar:
         model.train()
         perm = torch.randperm(len(x_tr), generator=g)
@@ -157,8 +160,14 @@ def _epochs(
             )
         curves.train_loss.append(total / max(1, len(perm)))
         curves.val_loss.append(val)
-        bar.set_postfix(train=f"{curves.train_loss[-1]:.4g}", val=f"{val:.4g}")
+        # The final fit has no validation split: no val field then (it would read nan).
+        shown = {"train": f"{curves.train_loss[-1]:.4g}"}
+        if len(x_va):
+            shown["val"] = f"{val:.4g}"  # the held-out objects' loss
+        bar.set_postfix(shown)
     curves.seconds = time.perf_counter() - t0
+    done = ", ".join(f"{k} loss {v}" for k, v in shown.items()) or "no epochs"
+    print(f"{progress}: {epochs} epochs in {curves.seconds:.1f} s; {done}", file=sys.stderr)
     return curves
 
 
