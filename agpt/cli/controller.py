@@ -59,15 +59,20 @@ def _parser() -> argparse.ArgumentParser:
         "--profile", default="eg2-4c2", help="gripper register profile (see agpt.hardware.profiles)"
     )
     hw.add_argument("--max-force-n", type=float, help="grip force of set-point 1000 (N), measured")
-    hw.add_argument("--gripper-timeout-ms", type=float, default=15.0, help="reply timeout per try")
-    hw.add_argument(
-        "--gripper-retries", type=int, default=1, help="retries after a timeout/CRC error"
-    )
-    hw.add_argument("--gripper-budget-ms", type=float, default=30.0, help="wall-time cap per call")
+    # Driver timing and ride-through budgets: the [hardware] table of --config, these override it
+    # (defaults: agpt.hardware.link.LinkConfig, sized for 16 ms USB latency timers).
+    hw.add_argument("--gripper-timeout-ms", type=float, help="reply timeout per try (40)")
+    hw.add_argument("--gripper-retries", type=int, help="retries after a timeout/CRC error (2)")
+    hw.add_argument("--gripper-budget-ms", type=float, help="wall-time cap per call (130)")
+    hw.add_argument("--miss-budget-ticks", type=int, help="ticks without a good read: FAULT (32)")
+    hw.add_argument("--stale-ms", type=float, help="gripper state this old: FAULT (250)")
     hw.add_argument("--gripper-baud", type=int, default=115200)
     hw.add_argument("--tactile-baud", type=int, default=921600)
     hw.add_argument("--slave-id", type=int, default=1)
     hw.add_argument("--object-width-mm", type=float, help="object width, for the pre-grasp opening")
+    hw.add_argument(
+        "--arm-port", help="arm link (agpt.hardware.arm_link): the controller moves the arm"
+    )
     return p
 
 
@@ -169,8 +174,11 @@ def _run_hw(args: argparse.Namespace, cfg: ControllerConfig, engine: object) -> 
 
     from agpt.control.backend import FixedArm, HardwareBackend
     from agpt.control.loop import Controller
+    from agpt.control.states import State
     from agpt.core import TickEngine
+    from agpt.hardware.arm_link import ArmLink
     from agpt.hardware.eg2 import EG2Config, EG2Gripper
+    from agpt.hardware.link import GripperLink, load_link_config
     from agpt.hardware.profiles import PROFILES
     from agpt.hardware.tactile import SerialTactileSensor
 
@@ -182,11 +190,19 @@ def _run_hw(args: argparse.Namespace, cfg: ControllerConfig, engine: object) -> 
     profile = PROFILES[args.profile]
     if args.max_force_n is not None:
         profile = dataclasses.replace(profile, max_force_n=args.max_force_n)
-    driver = EG2Config(
-        attempt_timeout_s=args.gripper_timeout_ms / 1000.0,
+    link = load_link_config(
+        args.config,
+        attempt_timeout_ms=args.gripper_timeout_ms,
         retries=args.gripper_retries,
-        call_budget_s=args.gripper_budget_ms / 1000.0,
-        connect_budget_s=max(0.5, 5 * args.gripper_budget_ms / 1000.0),
+        call_budget_ms=args.gripper_budget_ms,
+        miss_budget_ticks=args.miss_budget_ticks,
+        stale_ms=args.stale_ms,
+    )
+    driver = EG2Config(
+        attempt_timeout_s=link.attempt_timeout_ms / 1000.0,
+        retries=link.retries,
+        call_budget_s=link.call_budget_ms / 1000.0,
+        connect_budget_s=max(0.5, 5 * link.call_budget_ms / 1000.0),
     )
     gripper = EG2Gripper(
         args.gripper_port,
@@ -196,7 +212,11 @@ def _run_hw(args: argparse.Namespace, cfg: ControllerConfig, engine: object) -> 
         config=driver,
     )
     tactile = SerialTactileSensor(args.tactile_port, baudrate=args.tactile_baud)
-    backend = HardwareBackend(gripper, tactile, FixedArm())
+    backend = HardwareBackend(
+        GripperLink(gripper, link, tick_s=cfg.period_s) if link.io_thread else gripper,
+        tactile,
+        FixedArm() if args.arm_port is None else ArmLink(args.arm_port, stale_ms=link.stale_ms),
+    )
     ctrl = Controller(
         backend,
         engine,
@@ -208,16 +228,38 @@ def _run_hw(args: argparse.Namespace, cfg: ControllerConfig, engine: object) -> 
     name = time.strftime("hw_%Y%m%d_%H%M%S")
     from agpt.control.runlog_io import RunLogWriter
 
+    def stop(c: Controller) -> bool:
+        # A port that went away does not come back within the run: end it at the fault.
+        gone = c.state is State.FAULT and backend.disconnected is not None
+        return gone or bool(getattr(c, "_interrupted", False))
+
     try:
         with RunLogWriter(ctrl, args.out / name, source="hw") as writer:
-            summary = ctrl.run(
-                args.duration,
-                release_at_s=None if args.release_at is None else backend.now_s() + args.release_at,
-                stop=lambda c: getattr(c, "_interrupted", False),
-            )
+            try:
+                summary = ctrl.run(
+                    args.duration,
+                    release_at_s=None
+                    if args.release_at is None
+                    else backend.now_s() + args.release_at,
+                    stop=stop,
+                )
+            finally:
+                backend.close()  # the last safe command goes out here, if the port allows
+            summary.link = backend.link_stats()
+            writer.recorder.meta["info"]["link"] = summary.link
     finally:
         backend.close()
-    return _finish(ctrl, summary, args, name, writer.path)
+    rc = _finish(ctrl, summary, args, name, writer.path)
+    err = backend.disconnected
+    if err is not None:
+        print(
+            f"agpt-controller: {err.device} port {err.port} went away ({err}); FAULT, "
+            f"on_fault={cfg.on_fault}, last command: {backend.last_command}; log and summary "
+            "written",
+            file=sys.stderr,
+        )
+        return 3
+    return rc
 
 
 def _viz(args: argparse.Namespace, ctrl: Controller) -> LiveView | None:

@@ -13,11 +13,14 @@ import contextlib
 import time
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from agpt.hardware.arm_link import ArmLink
 from agpt.hardware.base import ArmPose, Gripper, Pose, TactileSensor
+from agpt.hardware.errors import DeviceDisconnected
+from agpt.hardware.link import GripperLink, LinkConfig, LinkStats
 
 if TYPE_CHECKING:
     from agpt.sim.disturbances import Disturbance
@@ -100,13 +103,22 @@ class SimBackend(Backend):
 
 
 class HardwareBackend(Backend):
-    """Real devices, real time: ``advance`` sleeps to the next tick deadline, counting overruns."""
+    """Real devices, real time: ``advance`` sleeps to the next tick deadline, counting overruns.
+
+    With an arm that reports a taught grasp pose (:class:`agpt.hardware.arm_link.ArmLink`), the
+    controller moves it as on the simulator: ``arm_target`` gives the grasp pose, the grasp pose
+    raised by ``lift_mm``, and the grasp pose again to place. With a :class:`FixedArm` it gives
+    None (the lab's own arm program moves the arm).
+    """
 
     def __init__(self, gripper: Gripper, tactile: TactileSensor, arm: ArmPose) -> None:
         self.gripper = gripper
         self.tactile = tactile
         self.arm = arm
         self._next: float | None = None
+        #: What became of the last safe command at close: "sent", "not needed", "port gone".
+        self.last_command = ""
+        self._closed = False
 
     def now_s(self) -> float:
         return time.monotonic()
@@ -122,6 +134,116 @@ class HardwareBackend(Backend):
         else:
             self.overruns += 1
             self._next = now  # skip the missed ticks rather than bursting to catch up
+
+    def arm_target(self, name: str, lift_mm: float) -> Pose | None:
+        grasp_pose = getattr(self.arm, "grasp_pose", None)
+        if grasp_pose is None:
+            return None
+        if name == "lift":
+            return grasp_pose((0.0, 0.0, lift_mm))  # type: ignore[no-any-return]
+        return grasp_pose()  # type: ignore[no-any-return]
+
+    def connect(self) -> None:
+        super().connect()
+        connect_arm = getattr(self.arm, "connect", None)
+        if connect_arm is not None:
+            connect_arm()
+
+    @property
+    def disconnected(self) -> DeviceDisconnected | None:
+        """The first device whose port went away, None while all ports work."""
+        for dev in (self.gripper, self.tactile, self.arm):
+            err = getattr(dev, "error", None)
+            if isinstance(err, DeviceDisconnected):
+                return err
+        return None
+
+    def link_stats(self) -> dict[str, Any]:
+        """What the links rode through, for the summary and the run log."""
+        out: dict[str, Any] = {}
+        stats = getattr(self.gripper, "stats", None)
+        if isinstance(stats, LinkStats):
+            out["gripper"] = stats.as_dict()
+        link_stats = getattr(self.tactile, "link_stats", None)
+        if link_stats is not None:
+            t = link_stats()
+            out["tactile"] = {
+                "frames": t.parser.frames,
+                "crc_errors": t.parser.crc_errors,
+                "frames_lost": t.parser.frames_lost,
+                "read_errors": t.read_errors,
+            }
+        if self.last_command:
+            out["last_command"] = self.last_command
+        err = self.disconnected
+        if err is not None:
+            out["disconnected"] = {"device": err.device, "port": err.port, "error": str(err)}
+        return out
+
+    def close(self) -> None:
+        """Send what is pending (the fault's "open", say) while the port allows it, then leave
+        every device safe: the gripper's disconnect sends stop, the arm's stop where it is.
+        Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        flush = getattr(self.gripper, "flush", None)
+        flushed = True
+        if flush is not None and not isinstance(getattr(self.gripper, "error", None), Exception):
+            flushed = bool(flush(0.5))  # the pending command (the fault's "open") goes first
+        for dev in (self.tactile, self.gripper, self.arm):
+            disconnect = getattr(dev, "disconnect", None)
+            if disconnect is None:
+                continue
+            # Closing must not hide the error that got us here.
+            with contextlib.suppress(Exception):
+                disconnect()
+        driver = getattr(self.gripper, "driver", self.gripper)
+        if getattr(driver, "stopped_on_disconnect", False):
+            self.last_command = "stop sent" if flushed else "stop sent (a pending command was not)"
+        elif isinstance(self.disconnected, DeviceDisconnected) and (
+            self.disconnected.device == "gripper"
+        ):
+            self.last_command = "none: the gripper port is gone"
+        else:
+            self.last_command = "none: the gripper did not answer"
+
+
+def make_hw_backend(
+    gripper_port: str,
+    tactile_port: str,
+    arm_port: str | None = None,
+    *,
+    profile: Any = None,
+    slave_id: int = 1,
+    gripper_baud: int = 115200,
+    tactile_baud: int = 921600,
+    link: LinkConfig | None = None,
+    rate_hz: float = 160.0,
+) -> HardwareBackend:
+    """The hardware path as agpt-controller builds it: the EG2 driver (behind the I/O thread
+    unless ``link.io_thread`` is off), the tactile reader, and an ArmLink or a FixedArm."""
+    from agpt.hardware.eg2 import EG2Config, EG2Gripper
+    from agpt.hardware.profiles import EG2_4C2
+    from agpt.hardware.tactile import SerialTactileSensor
+
+    link = link or LinkConfig()
+    driver = EG2Gripper(
+        gripper_port,
+        slave_id=slave_id,
+        baudrate=gripper_baud,
+        profile=profile if profile is not None else EG2_4C2,
+        config=EG2Config(
+            attempt_timeout_s=link.attempt_timeout_ms / 1000.0,
+            retries=link.retries,
+            call_budget_s=link.call_budget_ms / 1000.0,
+            connect_budget_s=max(0.5, 5 * link.call_budget_ms / 1000.0),
+        ),
+    )
+    gripper: Gripper = GripperLink(driver, link, tick_s=1.0 / rate_hz) if link.io_thread else driver
+    tactile = SerialTactileSensor(tactile_port, baudrate=tactile_baud)
+    arm: ArmPose = FixedArm() if arm_port is None else ArmLink(arm_port, stale_ms=link.stale_ms)
+    return HardwareBackend(gripper, tactile, arm)
 
 
 class FixedArm(ArmPose):

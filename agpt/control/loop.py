@@ -65,6 +65,8 @@ class EpisodeSummary:
     timing: dict[str, StageTiming]
     overruns: int
     warnings: list[str] = field(default_factory=list)
+    #: Hardware links: what was ridden through (backend.link_stats(); empty on the simulator).
+    link: dict[str, Any] = field(default_factory=dict)
 
     def format(self) -> str:
         lines = [
@@ -96,6 +98,13 @@ class EpisodeSummary:
                 f" (features {self.timing['features'].median_us:.1f}, core "
                 f"{self.timing['core'].median_us:.1f}, fsm {self.timing['fsm'].median_us:.1f}, "
                 f"safety {self.timing['safety'].median_us:.1f}); overruns: {self.overruns}"
+            )
+        gl = self.link.get("gripper")
+        if gl:
+            lines.append(
+                f"gripper link: {gl['misses']} missed reads ({gl['max_miss_run_ticks']} ticks in "
+                f"a row at most), {gl['driver_retries']} retries, {gl['write_failures']} failed "
+                f"writes retried, worst gap {gl['worst_gap_ms']:.0f} ms"
             )
         lines.extend(f"warning: {w}" for w in self.warnings)
         return "\n".join(lines)
@@ -142,6 +151,7 @@ class Controller:
         self._cal_frames = np.zeros((calibration_ticks, N_TAXELS))
         self._cal_n = 0
         self._pose = np.zeros(7)
+        self._last_pose = Pose(t_s=0.0)  # stands in when the arm cannot be read (a fault)
         self._abs_ds = np.zeros(N_TAXELS)
         # Per-pad views of the calibrated taxels, made once (slicing per tick makes objects).
         self._pad0 = self.features.taxels[: N_TAXELS // 2]
@@ -198,15 +208,24 @@ class Controller:
         i.t_s = be.now_s()
         fault = ""
 
-        # 1. read
-        frame = be.tactile.latest()
+        # 1. read (a device error, a vanished port included, is a fault reason, never raised)
+        try:
+            frame = be.tactile.latest()
+        except HardwareError as exc:
+            frame = None
+            fault = f"tactile read failed: {exc}"
         try:
             gs = be.gripper.read_state()
         except HardwareError as exc:
             gs = None
-            fault = f"gripper read failed: {exc}"
-        pose: Pose = be.arm.read_pose()
-        arm_moving = be.arm.is_moving()
+            fault = fault or f"gripper read failed: {exc}"
+        try:
+            pose: Pose = be.arm.read_pose()
+            arm_moving = be.arm.is_moving()
+        except HardwareError as exc:
+            pose, arm_moving = self._last_pose, True
+            fault = fault or f"arm read failed: {exc}"
+        self._last_pose = pose
         t1 = clock()
 
         # Watchdog and device faults.
@@ -569,4 +588,5 @@ class Controller:
                 np.count_nonzero(log.f64["timing.compute_us"][: log.n] > self.cfg.period_s * 1e6)
             ),
             warnings=warnings,
+            link=dict(getattr(self.backend, "link_stats", dict)()),
         )

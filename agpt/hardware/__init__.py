@@ -14,6 +14,7 @@ from agpt.hardware.base import (
     TactileSensor,
 )
 from agpt.hardware.errors import (
+    DeviceDisconnected,
     DeviceFault,
     DeviceTimeout,
     FramingError,
@@ -26,6 +27,7 @@ __all__ = [
     "N_TAXELS",
     "UNITS_MAX",
     "ArmPose",
+    "DeviceDisconnected",
     "DeviceFault",
     "DeviceTimeout",
     "FramingError",

@@ -13,7 +13,9 @@ One call = at most ``1 + retries`` Modbus transactions and never longer than ``c
   (the device has answered; asking again gets the same answer), except "busy" (code 6).
 * Failures are typed (:mod:`agpt.hardware.errors`): DeviceTimeout, FramingError,
   ModbusExceptionReply (with the code), DeviceFault (a fault code in the state, when
-  ``EG2Config.raise_on_fault``), HardwareError for a port that fails.
+  ``EG2Config.raise_on_fault``), DeviceDisconnected for a port that fails at the OS level
+  (``termios.error``, ``OSError``, ``SerialException``, a closed port; never retried),
+  HardwareError for a port that cannot be opened.
 
 Addresses, field order, scales, status values and fault meanings come from the profile
 (:mod:`agpt.hardware.profiles`); none is written here.
@@ -22,6 +24,7 @@ Addresses, field order, scales, status values and fault meanings come from the p
 from __future__ import annotations
 
 import contextlib
+import termios
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -32,6 +35,7 @@ import serial
 
 from agpt.hardware.base import Gripper, GripperCommand, GripperState
 from agpt.hardware.errors import (
+    DeviceDisconnected,
     DeviceFault,
     DeviceTimeout,
     FramingError,
@@ -215,6 +219,10 @@ class EG2Gripper(Gripper):
         }
         self.last_state: GripperState | None = None
         self.last_command: GripperCommand | None = None
+        #: The port failure that ended this connection (None while the port works).
+        self.error: DeviceDisconnected | None = None
+        #: disconnect() got its stop through (False: not asked for, or the port was gone).
+        self.stopped_on_disconnect = False
 
     # -- lifecycle --
 
@@ -263,9 +271,11 @@ class EG2Gripper(Gripper):
     def disconnect(self) -> None:
         if self._instrument is None:
             return
+        self.stopped_on_disconnect = False
         try:
             if self.config.stop_on_disconnect:
                 self.stop()
+                self.stopped_on_disconnect = True
         except HardwareError:
             pass  # the port is going away anyway; a dead device cannot be stopped from here
         finally:
@@ -273,7 +283,7 @@ class EG2Gripper(Gripper):
 
     def _release(self) -> None:
         if self._serial is not None and self._owns_serial:
-            with contextlib.suppress(serial.SerialException, OSError):
+            with contextlib.suppress(serial.SerialException, OSError, termios.error):
                 self._serial.close()
         self._serial = None
         self._port = None
@@ -288,6 +298,21 @@ class EG2Gripper(Gripper):
 
     # -- transactions --
 
+    @property
+    def port_name(self) -> str:
+        """The port as a user named it (the path, or the serial object's own name)."""
+        if isinstance(self.port, str):
+            return self.port
+        name = getattr(self.port, "port", None)
+        return name if isinstance(name, str) else f"<{type(self.port).__name__}>"
+
+    def _disconnected(self, exc: BaseException) -> DeviceDisconnected:
+        detail = f"{type(exc).__module__}.{type(exc).__name__}: {exc}".removeprefix("builtins.")
+        self.error = DeviceDisconnected(
+            f"gripper port {self.port_name} failed ({detail})", self.port_name, "gripper"
+        )
+        return self.error
+
     def _min_attempt_s(self) -> float:
         """Shortest time in which one round trip can succeed: wire time of a state read (the
         longest exchange) plus the device turnaround."""
@@ -301,6 +326,10 @@ class EG2Gripper(Gripper):
         if self._instrument is None or self._port is None:
             raise HardwareError("EG2Gripper is not connected: call connect() first")
         port = self._port
+        if not port.is_open:
+            raise DeviceDisconnected(
+                f"gripper port {self.port_name} is closed", self.port_name, "gripper"
+            )
         cfg = self.config
         t0 = time.monotonic()
         deadline = t0 + (cfg.call_budget_s if budget_s is None else budget_s)
@@ -342,8 +371,9 @@ class EG2Gripper(Gripper):
             except minimalmodbus.ModbusException as exc:
                 self.counters["framing_errors"] += 1
                 last = FramingError(f"Modbus error with slave {self.slave_id}: {exc}")
-            except (serial.SerialException, OSError) as exc:
-                raise HardwareError(f"gripper port failed: {exc}") from exc
+            except (serial.SerialException, OSError, termios.error) as exc:
+                # The port itself failed (adapter pulled, emulator gone): not worth a retry.
+                raise self._disconnected(exc) from exc
         assert last is not None
         raise _with_context(last, attempts, time.monotonic() - t0)
 

@@ -29,3 +29,25 @@ class DeviceFault(HardwareError):
     def __init__(self, message: str, code: int) -> None:
         super().__init__(message)
         self.code = code
+
+
+class DeviceDisconnected(HardwareError):
+    """The port itself failed or went away: the OS refused a read, a write or a line setting
+    (``termios.error``, ``OSError``, ``serial.SerialException``), or the port was closed. A USB
+    adapter that is pulled, a powered-down hub, an emulator that stopped. Not transient: the
+    controller faults at once (no ride-through) and names ``port`` and ``device``."""
+
+    def __init__(self, message: str, port: str = "", device: str = "") -> None:
+        super().__init__(message)
+        self.port = port
+        self.device = device
+
+
+#: The OS-level exceptions of a serial port that mean "the port is gone" (mapped to
+#: :class:`DeviceDisconnected` by the drivers). ``termios.error`` is not an OSError.
+def os_port_errors() -> tuple[type[BaseException], ...]:
+    import termios
+
+    import serial
+
+    return (termios.error, OSError, serial.SerialException)

@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agpt.hardware.base import ADC_MAX_COUNTS, N_TAXELS, TactileFrame, TactileSensor
-from agpt.hardware.errors import DeviceTimeout, HardwareError
+from agpt.hardware.errors import DeviceDisconnected, DeviceTimeout, HardwareError
 
 # --------------------------------------------------------------------------------------------
 # Format and CRC
@@ -347,7 +347,7 @@ class TactileLinkStats:
 
     parser: ParserStats = field(default_factory=ParserStats)
     reads: int = 0  # read() calls that returned data
-    read_errors: int = 0  # OSError / SerialException while reading (the thread keeps trying)
+    read_errors: int = 0  # OSError / SerialException while reading (3 in a row: disconnected)
     frames_overflowed: int = 0  # frames dropped because drain() was not called often enough
     last_frame_t_s: float = float("nan")  # host time of the newest frame
     running: bool = False
@@ -413,6 +413,10 @@ class SerialTactileSensor(TactileSensor):
         self._new_frame = threading.Condition(self._lock)
         # Lists that wait_for_frames() is filling; the thread appends every new frame to each.
         self._collectors: list[list[TactileFrame]] = []
+        #: Consecutive failed reads after which the port counts as gone.
+        self.disconnect_after_errors = 3
+        #: Set by the reader thread when the port failed at the OS level (it then stops).
+        self.error: DeviceDisconnected | None = None
 
     # -- lifecycle --
 
@@ -429,7 +433,15 @@ class SerialTactileSensor(TactileSensor):
         # Bytes queued before we opened belong to no frame we can time-stamp: drop them.
         reset = getattr(self._serial, "reset_input_buffer", None)
         if reset is not None:
-            reset()
+            try:
+                reset()
+            except Exception as exc:  # termios.error is not an OSError
+                if self._owns_serial:
+                    with contextlib.suppress(Exception):
+                        self._serial.close()
+                self._serial = None
+                raise HardwareError(f"tactile port {self.port_name} failed: {exc}") from exc
+        self.error = None
         self._stop.clear()
         self._stats.running = True
         self._thread = threading.Thread(target=self._run, name="tactile-reader", daemon=True)
@@ -442,7 +454,7 @@ class SerialTactileSensor(TactileSensor):
             # The thread wakes at least every read_timeout_s; the join bound is a safety net.
             thread.join(timeout=max(1.0, 10 * self.read_timeout_s))
         if self._serial is not None and self._owns_serial:
-            with contextlib.suppress(OSError):
+            with contextlib.suppress(Exception):  # OSError, SerialException, termios.error
                 self._serial.close()
         self._serial = None
         self._stats.running = False
@@ -459,14 +471,24 @@ class SerialTactileSensor(TactileSensor):
         # Read what is there, or wait for one byte up to the timeout; chunks of a few frames keep
         # the per-call overhead low without delaying the newest frame.
         chunk = 4 * self.fmt.frame_len
+        errors = 0  # consecutive failed reads
         while not self._stop.is_set():
             try:
+                if not ser.is_open:
+                    raise ValueError("the port was closed")
                 waiting = getattr(ser, "in_waiting", 0)
                 data = ser.read(min(max(int(waiting), 1), chunk))
-            except Exception:
+            except Exception as exc:
                 self._stats.read_errors += 1
+                errors += 1
+                # One failed read may be a glitch; the same failure again is a port that is gone
+                # (a pulled adapter fails every read at once with EIO).
+                if errors >= self.disconnect_after_errors or not getattr(ser, "is_open", True):
+                    self._disconnected(exc)
+                    return
                 self._stop.wait(self.read_timeout_s)
                 continue
+            errors = 0
             if not data:
                 continue
             frames = self._parser.feed(data)
@@ -485,10 +507,30 @@ class SerialTactileSensor(TactileSensor):
                         collector.extend(frames)
                     self._new_frame.notify_all()
 
+    def _disconnected(self, exc: BaseException) -> None:
+        detail = f"{type(exc).__module__}.{type(exc).__name__}: {exc}".removeprefix("builtins.")
+        self.error = DeviceDisconnected(
+            f"tactile port {self.port_name} failed ({detail})", self.port_name, "tactile"
+        )
+        with self._lock:
+            self._stats.running = False
+            self._new_frame.notify_all()
+
+    @property
+    def port_name(self) -> str:
+        """The port as a user named it (the path, or the serial object's own name)."""
+        if isinstance(self._port_arg, str):
+            return self._port_arg
+        name = getattr(self._port_arg, "port", None)
+        return name if isinstance(name, str) else f"<{type(self._port_arg).__name__}>"
+
     # -- data --
 
     def latest(self) -> TactileFrame | None:
-        # A reference read is atomic; no lock needed on the control-loop path.
+        """The newest frame (a reference read is atomic; no lock on the control-loop path).
+        Raises DeviceDisconnected once the reader thread has seen the port go."""
+        if self.error is not None:
+            raise self.error
         return self._latest
 
     def drain(self) -> list[TactileFrame]:
@@ -509,6 +551,8 @@ class SerialTactileSensor(TactileSensor):
             self._collectors.append(collected)
             try:
                 while len(collected) < n:
+                    if self.error is not None:
+                        raise self.error
                     remaining = deadline - time.monotonic()
                     if remaining <= 0 or self._thread is None:
                         raise DeviceTimeout(

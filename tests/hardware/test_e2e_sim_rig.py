@@ -22,6 +22,7 @@ import pytest
 
 from agpt.hardware.eg2 import EG2Config, EG2Gripper
 from agpt.hardware.emulated.faults import FaultConfig, FaultInjector
+from agpt.hardware.link import GripperLink, LinkConfig
 from agpt.hardware.tactile import SerialTactileSensor
 
 # The controller and the rig are imported inside the fixtures / tests that need them, so that the
@@ -97,9 +98,14 @@ class Run:
         inject: Callable[[], None] | None = None,
         inject_when: Callable[[Any], bool] | None = None,
         driver: EG2Config = E2E_DRIVER,
+        link: LinkConfig | None = None,
+        release: Callable[[Any], bool] | None = None,
     ) -> None:
+        """``link``: the gripper behind the I/O thread (GripperLink) with these budgets, as the
+        CLI runs it; an arm-link rig gets an ArmLink. ``release``: request the place when true."""
         from agpt.control.backend import FixedArm, HardwareBackend
         from agpt.control.loop import Controller
+        from agpt.hardware.arm_link import ArmLink
 
         self.rig = rig
         self.gripper = EG2Gripper(
@@ -110,7 +116,12 @@ class Run:
             config=driver,
         )
         self.tactile = SerialTactileSensor(rig.tactile_port, baudrate=921600)
-        backend = HardwareBackend(self.gripper, self.tactile, FixedArm())
+        self.link: GripperLink | None = None
+        gripper: Any = self.gripper
+        if link is not None:
+            gripper = self.link = GripperLink(self.gripper, link)
+        arm: Any = FixedArm() if rig.arm_port is None else ArmLink(rig.arm_port)
+        self.backend = backend = HardwareBackend(gripper, self.tactile, arm)
         self.ctrl = ctrl = Controller(
             backend,
             engine,
@@ -130,6 +141,13 @@ class Run:
                     self.inject_t_s = time.monotonic()
 
             ctrl.on_tick.append(maybe_inject)
+        if release is not None:
+
+            def maybe_release(c: Any) -> None:
+                if release(c):
+                    c.request_release()
+
+            ctrl.on_tick.append(maybe_release)
         self.t_start = time.monotonic()
         try:
             self.summary = ctrl.run(RUN_TIMEOUT_S, stop=until)
@@ -137,7 +155,7 @@ class Run:
             backend.close()
         self.wall_s = time.monotonic() - self.t_start
         self.cols = ctrl.log.columns()
-        self.link = self.tactile.link_stats()
+        self.link_stats = self.tactile.link_stats()
 
     # -- the run log --
 
@@ -172,6 +190,12 @@ class Run:
 def collapse(seq: list[Any]) -> list[Any]:
     """Consecutive duplicates removed (a retried write the slave executed twice is one command)."""
     return [x for i, x in enumerate(seq) if i == 0 or seq[i - 1] != x]
+
+
+def is_subsequence(part: list[Any], whole: list[Any]) -> bool:
+    """``part`` appears in ``whole`` in order (not necessarily contiguously)."""
+    it = iter(whole)
+    return all(any(x == y for y in it) for x in part)
 
 
 def holding() -> Callable[[Any], bool]:
@@ -273,7 +297,7 @@ def test_grasp_end_to_end(make_rig: Callable[..., Any], engine: Any) -> None:
     pads = c["observation.tactile"].astype(np.float64).sum(axis=1)
     assert pads[hold:].mean() > pads[:16].mean() + 500  # the pads feel the squeeze
     assert c["observation.force_n"][hold:].max() > 1.0
-    assert run.link.parser.crc_errors == 0 and run.link.parser.frames >= 0.8 * s.ticks
+    assert run.link_stats.parser.crc_errors == 0 and run.link_stats.parser.frames >= 0.8 * s.ticks
 
     # Every command went over Modbus: the slave executed exactly the commands the log says were
     # sent, in order, and each reached the simulated gripper.
@@ -391,8 +415,15 @@ def test_cli_against_the_rig(make_rig: Callable[..., Any], tmp_path: Path) -> No
     rows = zip(*(log.column(i).to_pylist() for i in range(4)), strict=True)
     sent = collapse([(o, v, f) for flag, o, v, f in rows if flag == 1])
     assert len(sent) >= 4
-    assert collapse([(w.opening, w.speed, w.force) for _, w in rig.setpoint_writes()]) == sent
-    assert rig.slave.stats.requests > table.num_rows  # a state read every tick, plus writes
+    # The CLI runs the gripper I/O on its own thread, newest command first: every command on the
+    # wire is one the log says was sent, in order, and the last one sent reached the device; the
+    # ones replaced by a newer one before their turn are counted, not lost silently.
+    on_wire = collapse([(w.opening, w.speed, w.force) for _, w in rig.setpoint_writes()])
+    assert is_subsequence(on_wire, sent) and on_wire[-1] == sent[-1]
+    link = summary["link"]["gripper"]
+    assert link["writes"] >= len(on_wire) and link["misses"] == 0
+    assert summary["link"]["last_command"] == "stop sent"
+    assert rig.slave.stats.requests > 0.8 * table.num_rows  # a state read per tick, plus writes
     assert rig.slave.write_log[-1].address == rig.config.profile.stop_register
     assert rig.error is None
 
@@ -571,3 +602,215 @@ def test_emulate_main_prints_ports_and_stops(
     assert "--profile eg2-4c2" in out and "stopped after" in out
     assert not (links / "gripper").exists()  # removed on exit
     assert main(["--object", "no_such_object", "--duration", "0"]) == 2
+
+
+# -------------------------------------------------------------------------------------------------
+# Robustness: vanished ports, a noisy link, silences, and the same pour on both paths
+# -------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+@pytest.mark.parametrize("which", ["gripper", "tactile"])
+def test_vanished_port_faults_cleanly_through_the_cli(
+    make_rig: Callable[..., Any], tmp_path: Path, which: str
+) -> None:
+    """The adapter is pulled mid-hold: FAULT, the log and the summary written, one line naming
+    the port, exit code 3, no traceback."""
+    rig = make_rig()
+    port = rig.gripper_port if which == "gripper" else rig.tactile_port
+    cfg = tmp_path / "ctrl.toml"
+    cfg.write_text(f"[controller]\nwatchdog_ms = {WATCHDOG_MS}\n")
+    out = tmp_path / "runs"
+    args = [
+        "--backend", "hw",
+        "--gripper-port", rig.gripper_port, "--tactile-port", rig.tactile_port,
+        "--profile", "eg2-4c2", "--max-force-n", f"{rig.host_profile.max_force_n:g}",
+        "--object-width-mm", f"{rig.object_width_mm:g}",
+        "--duration", "30", "--no-adapt", "--no-png", "--config", str(cfg), "--out", str(out),
+    ]  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "agpt.cli.controller", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+    )
+    try:
+        # The controller holds the lifted object: the rig's arm is up and a set-point arrived.
+        assert rig.wait_for(lambda r: r.lifted_at_s is not None, timeout_s=60.0)
+        writes = len(rig.setpoint_writes())
+        assert rig.wait_for(lambda r: r.slave.stats.requests > 50, timeout_s=10.0)
+        rig.vanish_port(which)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    report = f"stdout:\n{stdout}\nstderr:\n{stderr}"
+    assert proc.returncode == 3, report
+    assert "Traceback" not in stdout + stderr, report
+    lines = [ln for ln in stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"agpt-controller: {which} port {port}"), report
+    assert "outcome: fault" in stdout, report
+    summaries = list(out.glob("hw_*.summary.json"))
+    assert len(summaries) == 1, report
+    summary = json.loads(summaries[0].read_text())
+    assert summary["outcome"] == "fault"
+    assert port in summary["fault_reason"] and which in summary["fault_reason"]
+    assert summary["transitions"][-1]["to"] == "fault"
+    assert summary["link"]["disconnected"]["port"] == port
+    stem = summaries[0].name.removesuffix(".summary.json")
+    meta = json.loads((out / stem / "meta.json").read_text())
+    assert meta["status"] == "complete"
+    assert meta["info"]["link"]["disconnected"]["device"] == which
+    if which == "tactile":
+        # The gripper port still works: the last safe command (the stop) went out.
+        assert summary["link"]["last_command"] == "stop sent"
+        assert rig.slave.write_log[-1].address == rig.config.profile.stop_register
+    else:
+        assert summary["link"]["last_command"].startswith("none")
+    assert len(rig.setpoint_writes()) >= writes  # hold: nothing new was needed
+    assert rig.truth().grasped  # on_fault = hold: the object stays in the air
+    assert rig.error is None
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_noisy_link_grasp_and_place_without_fault(
+    make_rig: Callable[..., Any], engine: Any
+) -> None:
+    """3 % of the Modbus replies corrupted, the shipped link budgets and driver timing, the arm
+    moved by the controller over the arm link: grasp, lift, hold, place, no FAULT."""
+    from agpt.control.states import State
+
+    rig = make_rig(gripper_faults=FaultConfig(crc_corrupt_p=0.03), arm="link")
+    held: list[int] = []
+
+    def release(c: Any) -> bool:
+        if c.state is State.HOLD and not held:
+            held.append(c.tick_index)
+        return bool(held) and c.tick_index - held[0] >= c.cfg.ticks(1.0)
+
+    run = Run(
+        rig,
+        engine,
+        controller_config(),
+        until=lambda c: False,  # ends when placed (IDLE again)
+        release=release,
+        link=LinkConfig(),
+        driver=EG2Config(attempt_timeout_s=0.040, retries=2, call_budget_s=0.130),
+    )
+    s = run.summary
+    assert s.outcome == "placed", s.format()
+    assert s.fault_reason == "" and "fault" not in run.states(), s.format()
+    assert run.states() == [*GRASP_SEQUENCE, "release", "idle"], s.format()
+    assert rig.gripper_faults.counts["crc"] >= 5  # 3 % of several hundred replies
+    assert run.link is not None and run.link.error is None
+    gl = s.link["gripper"]
+    assert gl["driver_retries"] >= 0.5 * rig.gripper_faults.counts["crc"]
+    # The arm went down, up 50 mm and down again, as the controller commanded it.
+    assert rig.arm_server is not None and rig.arm_server.stats.targets == 3
+    assert [e.name for e in rig.events][:4] == ["start", "arm", "arm", "lift"]
+    truth = rig.truth()
+    assert not truth.grasped and not truth.dropped  # put down, not dropped
+    # Every command on the wire is one the log says was handed over, in order; the last one
+    # handed over reached the device.
+    assert run.link is not None
+    handed = collapse(run.sent_commands())
+    written = collapse([(c.opening, c.speed, c.force) for _, c, ok in run.link.command_log if ok])
+    on_wire = collapse([(w.opening, w.speed, w.force) for _, w in rig.setpoint_writes()])
+    assert on_wire == written and is_subsequence(written, handed)
+    assert written[-1] == handed[-1]
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+@pytest.mark.parametrize(("silenced", "faults"), [(3, False), (12, True)])
+def test_gripper_silence_within_the_budget_is_ridden_through(
+    make_rig: Callable[..., Any], engine: Any, silenced: int, faults: bool
+) -> None:
+    """Replies swallowed, counted in attempts: 3 = one failed driver call (about 120 ms at the
+    shipped 40 ms attempts) is ridden through; 12 = four failed calls (480 ms or more) is longer
+    than the 250 ms staleness limit and faults."""
+    from agpt.control.states import State
+
+    rig = make_rig()
+    gone: list[int] = []
+
+    def until(c: Any) -> bool:
+        if c.state is State.FAULT:
+            return c.tick_index - c.fsm.history[-1].tick >= c.cfg.ticks(0.3)
+        if rig.gripper_faults.counts["silence"] >= silenced and not gone:
+            gone.append(c.tick_index)
+        return bool(gone) and c.tick_index - gone[0] >= c.cfg.ticks(1.0)
+
+    run = Run(
+        rig,
+        engine,
+        controller_config(),
+        until=until,
+        inject=lambda: rig.gripper_faults.silence_next(silenced),
+        inject_when=lifted_and_holding(rig),
+        link=LinkConfig(),
+        driver=EG2Config(attempt_timeout_s=0.040, retries=2, call_budget_s=0.130),
+    )
+    s = run.summary
+    assert rig.gripper_faults.counts["silence"] == silenced
+    gl = s.link["gripper"]
+    assert gl["misses"] + gl["write_failures"] >= 1
+    if faults:
+        assert s.outcome == "fault", s.format()
+        assert "gripper read failed: gripper" in s.fault_reason, s.fault_reason
+        assert "stale" in s.fault_reason or "ticks in a row" in s.fault_reason
+    else:
+        assert s.outcome == "holding", s.format()
+        assert gl["worst_gap_ms"] < LinkConfig().stale_ms
+    assert rig.truth().grasped
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_same_pour_on_the_hardware_and_the_simulator_path(
+    make_rig: Callable[..., Any], engine: Any
+) -> None:
+    """The wine bottle, seed 0, 25 g/s from 1 s after the lift, 12 s, adaptation on: the
+    controller moves the arm over the arm link as it does on the simulator; same outcome, held
+    mass within 10 % (the emulator's truth against the simulator path's summary)."""
+    from agpt.control.config import ControllerConfig
+    from agpt.control.episode import SimEpisode, run_sim_episode
+    from agpt.sim.disturbances import Pour
+
+    cfg = ControllerConfig(watchdog_ms=WATCHDOG_MS)
+    episode = SimEpisode(
+        "wine_bottle",
+        "test",
+        [Pour(start_s=1.0, duration_s=60.0, rate_g_s=25.0, jitter=0.1)],
+        seed=0,
+        duration_s=12.0,
+    )
+    _, sim = run_sim_episode(episode, cfg, engine)
+
+    rig = make_rig(arm="link", pour_g_s=25.0, pour_delay_s=1.0, pour_duration_s=60.0, seed=0)
+    n_ticks = int(12.0 * cfg.rate_hz)
+    run = Run(
+        rig,
+        engine,
+        cfg,
+        until=lambda c: c.tick_index >= n_ticks,
+        link=LinkConfig(),
+        driver=EG2Config(attempt_timeout_s=0.040, retries=2, call_budget_s=0.130),
+    )
+    hw = run.summary
+    truth = rig.truth()
+    sim_dropped = sim.outcome == "dropped"
+    assert truth.dropped == sim_dropped, (sim.format(), hw.format())
+    assert hw.outcome == sim.outcome, (sim.format(), hw.format())
+    assert sim.max_mass_held_g is not None and rig.max_mass_held_g is not None
+    assert abs(rig.max_mass_held_g - sim.max_mass_held_g) <= 0.10 * sim.max_mass_held_g, (
+        rig.max_mass_held_g,
+        sim.max_mass_held_g,
+    )
+    # The arm moved as on the simulator: approach, lift, and the pour started at the lift.
+    names = [e.name for e in rig.events]
+    assert names[:5] == ["start", "arm", "arm", "lift", "lifted"] and "pour" in names

@@ -40,6 +40,10 @@ class PtyPair:
         self.bytes_dropped = 0
         self._closed = False
 
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
     def read(self, timeout_s: float, max_bytes: int = 4096) -> bytes:
         """Bytes the driver wrote, waiting at most ``timeout_s``; b"" when none (or closed)."""
         if self._closed:

@@ -53,9 +53,11 @@ from agpt.hardware.base import (
     Gripper,
     GripperCommand,
     GripperState,
+    Pose,
     TactileFrame,
     TactileSensor,
 )
+from agpt.hardware.emulated.arm_server import ArmLinkServer
 from agpt.hardware.emulated.faults import FaultConfig, FaultInjector
 from agpt.hardware.emulated.modbus_slave import EG2ModbusSlave
 from agpt.hardware.emulated.tactile_board import TactileBoardEmulator
@@ -77,6 +79,11 @@ class RigConfig:
     objects: str = "test"  # "test", "train" or a catalog TOML file
     seed: int = 0
     rate_hz: float = 160.0  # sim frames per wall second (= the tactile board's frame rate)
+    #: Who moves the arm: "program" (the rig plays the lab's arm program: lift once the squeeze
+    #: is steady) or "link" (the host moves it over the arm link, agpt.hardware.arm_link, as the
+    #: controller does on the simulator; the world starts approach_mm above the grasp pose).
+    arm: str = "program"
+    approach_mm: float = 30.0  # start this far above the grasp pose (arm = "link" only)
     # Arm program: lift once the grip has held a steady squeeze.
     lift_mm: float = 50.0
     lift_speed_mm_s: float = 100.0
@@ -109,6 +116,8 @@ class RigConfig:
             raise ValueError("RigConfig.rate_hz and lift_speed_mm_s must be > 0")
         if not 1 <= self.slave_id <= 247:
             raise ValueError(f"RigConfig.slave_id={self.slave_id} outside 1..247")
+        if self.arm not in ("program", "link"):
+            raise ValueError(f"RigConfig.arm={self.arm!r}: 'program' or 'link'")
 
 
 @dataclass(frozen=True, slots=True)
@@ -233,7 +242,8 @@ def make_world(config: RigConfig) -> SimWorld:
     from agpt.sim.world import SimWorld
 
     obj = find_object(config.objects, config.object_name)
-    return SimWorld(obj, seed=config.seed, approach_mm=0.0)
+    approach_mm = config.approach_mm if config.arm == "link" else 0.0
+    return SimWorld(obj, seed=config.seed, approach_mm=approach_mm)
 
 
 class SimRig:
@@ -267,6 +277,9 @@ class SimRig:
         self.frames_skipped = 0  # frames not simulated because the host stalled
         self.max_lag_s = 0.0  # worst lateness of a frame behind its wall-clock time
         self.lifted_at_s: float | None = None  # time.monotonic() when the lift arrived
+        #: Simulator truth: the heaviest mass carried intact since the lift (as the controller's
+        #: summary counts it on the simulator path).
+        self.max_mass_held_g: float | None = None
         self._steady_since: float | None = None
         self._steady_lo = 0
         self._steady_hi = 0
@@ -288,6 +301,15 @@ class SimRig:
         except BaseException:
             self.slave.close()
             raise
+        self.arm_server: ArmLinkServer | None = None
+        if cfg.arm == "link":
+            self.arm_server = ArmLinkServer(
+                self.world.arm,
+                self.world.grasp_pose,
+                lock=self.lock,
+                rate_hz=cfg.rate_hz,
+                on_target=self._on_arm_target,
+            )
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._closed = False
@@ -301,6 +323,11 @@ class SimRig:
     @property
     def tactile_port(self) -> str:
         return self.board.path
+
+    @property
+    def arm_port(self) -> str | None:
+        """The arm link's pty (arm = "link"), None when the rig plays the arm program."""
+        return None if self.arm_server is None else self.arm_server.path
 
     @property
     def object_width_mm(self) -> float:
@@ -326,6 +353,8 @@ class SimRig:
             self._thread.start()
             self.slave.start()
             self.board.start()
+            if self.arm_server is not None:
+                self.arm_server.start()
         return self
 
     def close(self) -> None:
@@ -338,6 +367,8 @@ class SimRig:
             self._thread = None
         self.board.close()
         self.slave.close()
+        if self.arm_server is not None:
+            self.arm_server.close()
         with self.lock:
             self.world.disconnect()
 
@@ -376,6 +407,7 @@ class SimRig:
                 with self.lock:
                     self.world.tick()
                     self._arm_program()
+                    self._track_held_mass()
             except Exception as exc:  # the emulators keep answering; the error is reported
                 self.error = exc
                 self._event("error", f"{type(exc).__name__}: {exc}")
@@ -383,11 +415,30 @@ class SimRig:
             k += 1
             self.frames = k
 
+    def _track_held_mass(self) -> None:
+        if self.phase == "grasp":
+            return
+        t = self.world.truth().as_columns()
+        carried = t.get("sim.contact", 0.0) > 0.5 and not t.get("sim.on_table", 0.0)
+        intact = not t.get("sim.dropped", 0.0) and not t.get("sim.crushed", 0.0)
+        mass = t.get("sim.mass_g")
+        if carried and intact and mass is not None:
+            self.max_mass_held_g = max(self.max_mass_held_g or 0.0, float(mass))
+
+    def _on_arm_target(self, target: Pose, speed_m_s: float) -> None:
+        """The host moved the arm (arm link; called with the lock held)."""
+        grasp_z = float(self.world.grasp_pose().position_m[2])
+        z = float(target.position_m[2])
+        self._event("arm", f"target z {1000 * (z - grasp_z):+.1f} mm at {1000 * speed_m_s:g} mm/s")
+        if self.phase == "grasp" and z > grasp_z + 0.005:
+            self.phase = "lifting"
+            self._event("lift", f"the host lifts the arm {1000 * (z - grasp_z):g} mm")
+
     def _arm_program(self) -> None:
         """Called with the lock held after every frame."""
         cfg = self.config
         w = self.world
-        if self.phase == "grasp":
+        if self.phase == "grasp" and cfg.arm == "program":
             truth = w.truth()
             if min(truth.normal_force_n) < cfg.steady_force_n:
                 self._steady_since = None
@@ -508,6 +559,19 @@ class SimRig:
 
     # -- injecting faults ---------------------------------------------------------------------
 
+    def vanish_port(self, which: str) -> None:
+        """The gripper's or the tactile board's port goes away (adapter pulled)."""
+        device: Any = self.slave if which == "gripper" else self.board
+        device.vanish()
+        self._event("fault", f"{which} port vanished")
+
+    def reappear_port(self, which: str) -> str:
+        """... and comes back as a new pty (re-point ``--links`` symlinks); its path."""
+        device: Any = self.slave if which == "gripper" else self.board
+        path = str(device.reappear())
+        self._event("fault", f"{which} port back as {path}")
+        return path
+
     def silence_tactile(self, silent: bool = True) -> None:
         """The board stops sending (cable pulled) or resumes."""
         self.tactile_faults.configure(silent=silent)
@@ -550,6 +614,13 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--profile", default=EG2_4C2.name, help="register profile served")
     p.add_argument("--slave-id", type=int, default=1)
+    p.add_argument(
+        "--arm",
+        choices=("program", "link"),
+        default="program",
+        help="program: the rig lifts on its own once the squeeze is steady; link: serve the arm "
+        "link (a third pty) and let the controller move the arm (agpt-controller --arm-port)",
+    )
     f = p.add_argument_group("faults (times in seconds after the lift has arrived)")
     f.add_argument("--crc-p", type=float, default=0.0, help="bad-CRC rate on Modbus replies")
     f.add_argument(
@@ -581,7 +652,10 @@ def _burst(text: str) -> tuple[int, int]:
 def _make_links(directory: Path, rig: SimRig) -> list[Path]:
     directory.mkdir(parents=True, exist_ok=True)
     links = []
-    for name, target in (("gripper", rig.gripper_port), ("tactile", rig.tactile_port)):
+    ports = [("gripper", rig.gripper_port), ("tactile", rig.tactile_port)]
+    if rig.arm_port is not None:
+        ports.append(("arm", rig.arm_port))
+    for name, target in ports:
         link = directory / name
         with contextlib.suppress(FileNotFoundError):
             link.unlink()
@@ -618,6 +692,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             pour_delay_s=args.pour_delay,
             pull_n=args.pull,
             pull_delay_s=args.pull_delay,
+            arm=args.arm,
             profile=get_profile(args.profile),
             slave_id=args.slave_id,
         )
@@ -641,6 +716,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         gport, tport = (
             (str(links[0]), str(links[1])) if links else (rig.gripper_port, rig.tactile_port)
         )
+        aport = str(links[2]) if len(links) > 2 else rig.arm_port
+        arm_opt = f" --arm-port {aport}" if aport else ""
         p = config.profile
         print(f"agpt-emulate: {config.object_name} ({rig.object_width_mm:g} mm) on the simulator")
         print(f"  gripper port: {rig.gripper_port}   (EG2 Modbus RTU, profile {p.name}, ", end="")
@@ -652,7 +729,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(
             f"  agpt-controller --backend hw --gripper-port {gport} --tactile-port {tport} "
             f"--profile {p.name} --slave-id {config.slave_id} "
-            f"--object-width-mm {rig.object_width_mm:g}"
+            f"--object-width-mm {rig.object_width_mm:g}{arm_opt}"
         )
         print("Ctrl-C to stop.", flush=True)
         t_start = time.monotonic()
@@ -704,7 +781,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"agpt-emulate: stopped after {rig.frames} frames ({rig.frames_skipped} skipped, worst lag "
         f"{rig.max_lag_s * 1e3:.1f} ms); modbus {s.requests} requests, {s.crc_errors} bad-CRC "
         f"requests; {rig.board.stats.frames_sent} tactile frames; faults injected: "
-        + (", ".join(injected) or "none"),
+        + (", ".join(injected) or "none")
+        + (
+            f"; heaviest mass held {rig.max_mass_held_g:.1f} g (simulator truth)"
+            if rig.max_mass_held_g is not None
+            else ""
+        ),
         flush=True,
     )
     if rig.error is not None:

@@ -49,11 +49,42 @@ class TactileBoardEmulator:
         self._pty = PtyPair()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._port_request: tuple[str, threading.Event] | None = None
         self._t0 = time.monotonic()
 
     @property
     def path(self) -> str:
         return self._pty.path
+
+    def vanish(self) -> None:
+        """The port goes away (a USB adapter pulled): the host's open port fails with EIO.
+        Done by the emulator's own thread (a descriptor closed under a reading thread could be
+        reused by the next pty)."""
+        self._port_change("vanish")
+
+    def reappear(self) -> str:
+        """The port comes back (plugged in again), as a new pty; returns its path."""
+        self._port_change("reappear")
+        return self._pty.path
+
+    def _port_change(self, what: str) -> None:
+        done = threading.Event()
+        self._port_request = (what, done)
+        if self._thread is None:
+            self._apply_port_request()
+        elif not done.wait(2.0):
+            raise RuntimeError(f"emulator thread did not {what} its port")
+
+    def _apply_port_request(self) -> None:
+        """Called by the emulator's thread between two reads / writes."""
+        request, self._port_request = self._port_request, None
+        if request is None:
+            return
+        what, done = request
+        self._pty.close()
+        if what == "reappear":
+            self._pty = PtyPair()
+        done.set()
 
     @property
     def bytes_dropped(self) -> int:
@@ -95,6 +126,8 @@ class TactileBoardEmulator:
                 self.stats.ticks_skipped += skipped
                 k += skipped
             k += 1
+            if self._port_request is not None:
+                self._apply_port_request()
             self._tick()
 
     def _tick(self) -> None:
