@@ -2,11 +2,13 @@
 # Sets agpt up on a fresh Debian machine and runs the main job or the test suite.
 #
 #   bash tools/bootstrap.sh run    # set up, then run agpt-controller on the simulator
-#   bash tools/bootstrap.sh test   # set up, then lint, type-check, C++ tests (ctest), pytest
+#   bash tools/bootstrap.sh test   # set up, then lint, type-check, C++ tests (ctest), pytest,
+#                                  # and the wheel check (tools/check_wheel.sh)
 #
 # Set-up is idempotent: Eigen 3.4 via apt when missing, a virtual environment in .venv,
 # torch==2.13.0 first (a local CPU build; an unpinned torch would pull a multi-GB CUDA build),
-# then the package itself (editable, so the C++ extension is compiled against Debian's Eigen).
+# then the package itself (editable, so the C++ extension is compiled against Debian's Eigen);
+# the test mode adds the dev and scale (Ray) extras.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 ROOT=$(pwd)
@@ -57,7 +59,7 @@ fi
 
 # 4. The package with its extras; the extension is built by scikit-build-core + CMake.
 extras="train,sim"
-[ "$MODE" = test ] && extras="train,sim,dev"
+[ "$MODE" = test ] && extras="train,sim,dev,scale"
 say "installing agpt[$extras] (compiles the C++ core)"
 "${PIP[@]}" install -e ".[$extras]"
 

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The whole test suite: lint, format, types, C++ tests, Python tests. Called by bootstrap.sh test
-# inside the project's virtual environment.
+# The whole test suite: lint, format, types, C++ tests, Python tests, and a wheel installed into a
+# fresh venv and run from a temporary directory (AGPT_SKIP_WHEEL_CHECK=1 skips that last step).
+# Called by bootstrap.sh test inside the project's virtual environment.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 say() { printf '\033[1m[agpt]\033[0m %s\n' "$*"; }
@@ -22,3 +23,8 @@ ctest --test-dir build/ctest --output-on-failure
 
 say "pytest"
 python -m pytest "$@"
+
+if [ "${AGPT_SKIP_WHEEL_CHECK:-0}" != 1 ]; then
+  say "wheel check (pip wheel ., fresh venv, commands from a temporary directory)"
+  bash tools/check_wheel.sh
+fi

@@ -687,7 +687,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     p.add_argument("--test-data", type=Path, help="a dataset on the test objects, for figures only")
     p.add_argument("--out", type=Path, default=Path("models"), help="where the model files go")
-    p.add_argument("--report", type=Path, default=Path("docs/training"), help="report directory")
+    p.add_argument("--report", type=Path, default=Path("report/training"), help="report directory")
     p.add_argument("--config", type=Path, help="TOML with [grasp] [stability] [adaptation] tables")
     p.add_argument(
         "--set",
