@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import abc
 import contextlib
+import gc
 import time
 from collections.abc import Sequence
 from dataclasses import replace
@@ -148,6 +149,12 @@ class HardwareBackend(Backend):
         connect_arm = getattr(self.arm, "connect", None)
         if connect_arm is not None:
             connect_arm()
+        # Real time from here on: collect once and move everything alive into the permanent
+        # generation, so that no full collection of the start-up heap (the models, MuJoCo in an
+        # emulator beside us, pyarrow) stops every thread for 100 ms or more in the middle of a
+        # grasp (seen here: the tactile reader starved past the watchdog on the first run).
+        gc.collect()
+        gc.freeze()
 
     @property
     def disconnected(self) -> DeviceDisconnected | None:
@@ -187,6 +194,7 @@ class HardwareBackend(Backend):
         if self._closed:
             return
         self._closed = True
+        gc.unfreeze()  # what connect() froze may be collected again (a process runs many grasps)
         flush = getattr(self.gripper, "flush", None)
         flushed = True
         if flush is not None and not isinstance(getattr(self.gripper, "error", None), Exception):

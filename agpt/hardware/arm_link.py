@@ -67,7 +67,7 @@ class ArmLink(ArmPose):
         port: str | Any,
         *,
         baudrate: int = 115200,
-        stale_ms: float = 250.0,
+        stale_ms: float = 300.0,
         connect_timeout_s: float = 3.0,
         clock: Any = time.monotonic,
     ) -> None:

@@ -19,8 +19,9 @@ RTU) behind the same contract, so that the control loop never waits for the bus:
 
 The defaults are sized for real USB-RS-485 adapters, whose FTDI chips hold received bytes for
 their 16 ms latency timer: a state read takes up to about 20 ms there, so the driver gets 40 ms
-attempts with two retries (one failed call: up to 120 ms) and the state may be 250 ms old before
-the controller gives up. See docs/hardware.md, "Robustness".
+attempts with two retries (one failed call: up to 120 ms) and the state may be 300 ms old before
+the controller gives up (200 ms of silence on the bus is ridden through). See docs/hardware.md,
+"Robustness".
 """
 
 from __future__ import annotations
@@ -47,9 +48,9 @@ class LinkConfig:
     the controller's TOML file; every field optional)."""
 
     #: Consecutive control ticks whose newest gripper read had failed, before FAULT.
-    miss_budget_ticks: int = 32
+    miss_budget_ticks: int = 48
     #: Age of the newest good gripper state (ms) before FAULT, whatever the miss count.
-    stale_ms: float = 250.0
+    stale_ms: float = 300.0
     #: Driver timing (EG2Config): one attempt, retries after a timeout/CRC error, call ceiling.
     attempt_timeout_ms: float = 40.0
     retries: int = 2

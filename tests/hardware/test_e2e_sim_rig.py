@@ -732,7 +732,7 @@ def test_gripper_silence_within_the_budget_is_ridden_through(
 ) -> None:
     """Replies swallowed, counted in attempts: 3 = one failed driver call (about 120 ms at the
     shipped 40 ms attempts) is ridden through; 12 = four failed calls (480 ms or more) is longer
-    than the 250 ms staleness limit and faults."""
+    than the 300 ms staleness limit and faults."""
     from agpt.control.states import State
 
     rig = make_rig()
