@@ -37,7 +37,7 @@ class GmmScorer:
         ...
 class StabilityScorer:
     """
-    Standardise, then GMM density or stable/unstable log-likelihood ratio; higher = stabler.
+    Compress, standardise, optionally project, then GMM density or stable/unstable log-likelihood ratio; higher = stabler.
     """
     @staticmethod
     def from_arrays(tensors: collections.abc.Mapping[str, numpy.ndarray[typing.Any, numpy.dtype[typing.Any]]], metadata: collections.abc.Mapping[str, str]) -> StabilityScorer:
@@ -53,6 +53,17 @@ class StabilityScorer:
     @property
     def dim(self) -> int:
         ...
+    @property
+    def has_projection(self) -> bool:
+        ...
+    @property
+    def has_quantiles(self) -> bool:
+        ...
+    @property
+    def mixture_dim(self) -> int:
+        """
+        The mixtures' dimension (the projection's rows, else dim).
+        """
     @property
     def mode(self) -> str:
         ...
@@ -174,4 +185,4 @@ def read_safetensors(path: str) -> tuple[dict[str, numpy.ndarray[typing.Any, num
     """
     Read a safetensors file with the core's own reader: (tensors, metadata).
     """
-MODEL_FORMAT_VERSION: int = 2
+MODEL_FORMAT_VERSION: int = 3

@@ -72,6 +72,51 @@ def make_gmm(out: Path) -> None:
     )
 
 
+def make_gmm_projected(out: Path) -> None:
+    """Ratio mode through every input stage: log1p on 2 features, quantile knots on all (ties
+    included), standardisation, a projection 10 -> 4 (format version 3)."""
+    from agpt.learning.stability import apply_quantiles, fit_quantiles
+
+    d, p = 10, 4
+    stable = synthetic_gmm(2, p, seed=4, condition=1e4)
+    unstable = synthetic_gmm(3, p, seed=5, condition=1e2)
+    rng = np.random.default_rng(6)
+    train = rng.lognormal(3.0, 1.0, size=(400, d))
+    train[:120, 5] = 7.0  # a value many samples hold: tied knots
+    c = np.array([15.0, 3.0] + [0.0] * (d - 2))
+    comp = train.copy()
+    comp[:, :2] = np.log1p(comp[:, :2] / c[:2])
+    qx, qz = fit_quantiles(comp, 16)
+    mean, scale = rng.normal(size=d) * 0.1, rng.uniform(0.5, 2.0, size=d)
+    proj = rng.normal(size=(p, d)) / np.sqrt(d)
+    # Inputs: training-like rows, values on knots and beyond both ends, a negative pressure.
+    x = np.vstack([train[:30], rng.lognormal(3.0, 2.5, size=(10, d))])
+    x[30, :] = qx[:, 0] - 1.0
+    x[31, 2:] = qx[2:, -1] + 1.0
+    x[32, 5] = 7.0
+    x[33, 2:] = qx[2:, 3]
+    x[34, 0] = -4.0
+    xin = x.copy()
+    xin[:, :2] = np.log1p(np.maximum(xin[:, :2], 0.0) / c[:2])
+    u = ((apply_quantiles(xin, qx, qz) - mean) / scale) @ proj.T
+    path = export_stability(
+        stable,
+        out / "stability_projected.safetensors",
+        threshold=-0.5,
+        unstable_gmm=unstable,
+        mean=mean,
+        scale=scale,
+        features=[f"x{i}" for i in range(d)],
+        log1p_scale=c,
+        quantile_x=qx,
+        quantile_z=qz,
+        projection=proj,
+    )
+    _add_golden(
+        path, {"x": x, "score": stable.score_samples(u) - unstable.score_samples(u), "u": u}
+    )
+
+
 def make_mlp(out: Path) -> None:
     torch.manual_seed(0)
     # With the skip on the last input (the opening), as the shipped initial grasp.
@@ -109,6 +154,7 @@ def main() -> None:
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     make_gmm(args.out)
+    make_gmm_projected(args.out)
     make_mlp(args.out)
     make_attention(args.out)
     for p in sorted(args.out.glob("*.safetensors")):

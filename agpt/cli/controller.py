@@ -56,7 +56,10 @@ def _parser() -> argparse.ArgumentParser:
     hw.add_argument("--gripper-port", help="serial port of the EG2 gripper (RS-485 adapter)")
     hw.add_argument("--tactile-port", help="serial port of the tactile board")
     hw.add_argument(
-        "--profile", default="eg2-4c2", help="gripper register profile (see agpt.hardware.profiles)"
+        "--profile",
+        default="eg2-4c2",
+        help="gripper profile: eg2-4c2 (Modbus RTU) or eg2-4b1 (its framed protocol); see "
+        "agpt.hardware.profiles",
     )
     hw.add_argument("--max-force-n", type=float, help="grip force of set-point 1000 (N), measured")
     # Driver timing and ride-through budgets: the [hardware] table of --config, these override it
@@ -177,7 +180,8 @@ def _run_hw(args: argparse.Namespace, cfg: ControllerConfig, engine: object) -> 
     from agpt.control.states import State
     from agpt.core import TickEngine
     from agpt.hardware.arm_link import ArmLink
-    from agpt.hardware.eg2 import EG2Config, EG2Gripper
+    from agpt.hardware.eg2 import EG2Config
+    from agpt.hardware.factory import open_gripper
     from agpt.hardware.link import GripperLink, load_link_config
     from agpt.hardware.profiles import PROFILES
     from agpt.hardware.tactile import SerialTactileSensor
@@ -204,12 +208,14 @@ def _run_hw(args: argparse.Namespace, cfg: ControllerConfig, engine: object) -> 
         call_budget_s=link.call_budget_ms / 1000.0,
         connect_budget_s=max(0.5, 5 * link.call_budget_ms / 1000.0),
     )
-    gripper = EG2Gripper(
+    # The profile picks the driver: Modbus RTU (eg2-4c2) or the EG2-4B1's framed protocol.
+    gripper = open_gripper(
         args.gripper_port,
+        profile,
         slave_id=args.slave_id,
         baudrate=args.gripper_baud,
-        profile=profile,
         config=driver,
+        connect=False,
     )
     tactile = SerialTactileSensor(args.tactile_port, baudrate=args.tactile_baud)
     backend = HardwareBackend(

@@ -21,6 +21,7 @@ from agpt.hardware.errors import (
     HardwareError,
     ModbusExceptionReply,
 )
+from agpt.hardware.factory import open_gripper
 
 __all__ = [
     "ADC_MAX_COUNTS",
@@ -40,4 +41,5 @@ __all__ = [
     "Pose",
     "TactileFrame",
     "TactileSensor",
+    "open_gripper",
 ]

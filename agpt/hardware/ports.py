@@ -1,9 +1,11 @@
 """List serial ports and probe them for an EG2 gripper and a tactile board.
 
 ``python -m agpt.hardware.ports`` (or the ``agpt-ports`` console script) lists the ports pyserial
-finds; with ``--probe`` it asks each port (or the paths given) whether a gripper answers a Modbus
-read of the state block and whether a tactile board streams valid frames, and prints what
-answered. A probe only reads: it never writes a set-point, stop or clear register.
+finds; with ``--probe`` it asks each port (or the paths given) whether a gripper answers -- in
+each protocol in turn: a Modbus read of the state block (profile ``eg2-4c2``), then the EG2-4B1's
+run-state and force reads (profile ``eg2-4b1``) -- and whether a tactile board streams valid
+frames, and prints what answered and in which protocol. A probe only reads: it never writes a
+set-point, stop or clear register and never sends a motion command.
 """
 
 from __future__ import annotations
@@ -14,9 +16,10 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from agpt.hardware.eg2 import EG2Config, EG2Gripper
+from agpt.hardware.eg2 import EG2Config
 from agpt.hardware.errors import HardwareError
-from agpt.hardware.profiles import EG2_4C2, ModbusGripperProfile
+from agpt.hardware.factory import open_gripper
+from agpt.hardware.profiles import EG2_4B1, EG2_4C2, GripperProfile, get_profile
 from agpt.hardware.tactile import DEFAULT_FORMAT, FrameFormat, FrameParser, open_serial
 
 
@@ -34,6 +37,8 @@ class GripperProbe:
     slave_id: int = 0
     baudrate: int = 0
     detail: str = ""  # state read, or the last error
+    profile: str = ""  # the profile that answered ("eg2-4c2", "eg2-4b1")
+    protocol: str = ""  # its protocol ("modbus-rtu", "eg2-framed")
 
 
 @dataclass(slots=True)
@@ -61,14 +66,20 @@ def list_ports() -> list[PortInfo]:
     return [PortInfo(p.device, p.description or "", p.hwid or "") for p in lp.comports()]
 
 
+#: The protocols a probe tries, in order.
+PROBE_PROFILES: tuple[GripperProfile, ...] = (EG2_4C2, EG2_4B1)
+
+
 def probe_gripper(
     port: str,
     slave_ids: Sequence[int] = (1,),
     baudrates: Sequence[int] = (115200,),
-    profile: ModbusGripperProfile = EG2_4C2,
+    profiles: Sequence[GripperProfile] = PROBE_PROFILES,
     timeout_s: float = 0.1,
 ) -> GripperProbe:
-    """Try one read of the state block per (baud rate, slave id); the first answer wins."""
+    """Try one state read per (baud rate, slave id, profile); the first answer wins. Each
+    profile's driver reads the state its own way (Modbus: one block read; EG2-4B1: the run state
+    and the force read); a device ignores the other protocol's frames."""
     detail = "no answer"
     config = EG2Config(
         attempt_timeout_s=timeout_s,
@@ -79,17 +90,18 @@ def probe_gripper(
     )
     for baudrate in baudrates:
         for slave_id in slave_ids:
-            g = EG2Gripper(
-                port, slave_id=slave_id, baudrate=baudrate, profile=profile, config=config
-            )
-            try:
-                g.connect()  # connect() is one state-block read
-            except HardwareError as exc:
-                detail = f"{type(exc).__name__}: {exc}"
-                continue
-            state = g.last_state
-            g.disconnect()
-            return GripperProbe(port, True, slave_id, baudrate, f"{state}")
+            for profile in profiles:
+                try:
+                    # connect() is one state read; stop_on_disconnect is off: nothing moves.
+                    g = open_gripper(port, profile, slave_id, baudrate, config=config)
+                except HardwareError as exc:
+                    detail = f"{profile.name}: {type(exc).__name__}: {exc}"
+                    continue
+                state = getattr(g, "last_state", None)
+                g.disconnect()
+                return GripperProbe(
+                    port, True, slave_id, baudrate, f"{state}", profile.name, profile.protocol
+                )
     return GripperProbe(port, False, detail=detail)
 
 
@@ -142,6 +154,7 @@ def probe(
     gripper_baudrates: Sequence[int] = (115200,),
     tactile_baudrates: Sequence[int] = (921600, 460800, 230400),
     listen_s: float = 0.3,
+    profiles: Sequence[GripperProfile] = PROBE_PROFILES,
 ) -> ProbeReport:
     """Probe ``paths`` (default: every listed port). A port that is a board is not asked Modbus."""
     report = ProbeReport(ports=list_ports())
@@ -151,7 +164,7 @@ def probe(
         if board is not None:
             report.boards.append(board)
         if gripper and not (board is not None and board.found):
-            report.grippers.append(probe_gripper(path, slave_ids, gripper_baudrates))
+            report.grippers.append(probe_gripper(path, slave_ids, gripper_baudrates, profiles))
     return report
 
 
@@ -169,6 +182,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--gripper-baud", type=_ints, default=[115200])
     parser.add_argument("--tactile-baud", type=_ints, default=[921600, 460800, 230400])
     parser.add_argument("--listen-s", type=float, default=0.3)
+    parser.add_argument(
+        "--profiles",
+        default=",".join(p.name for p in PROBE_PROFILES),
+        help="gripper profiles to try, in order (default: both protocols)",
+    )
     args = parser.parse_args(argv)
 
     ports = list_ports()
@@ -185,6 +203,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         gripper_baudrates=args.gripper_baud,
         tactile_baudrates=args.tactile_baud,
         listen_s=args.listen_s,
+        profiles=[get_profile(name) for name in args.profiles.split(",") if name],
     )
     found = 0
     for b in report.boards:
@@ -199,7 +218,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     for g in report.grippers:
         if g.found:
             found += 1
-            print(f"gripper on {g.port} @ {g.baudrate}, slave {g.slave_id}: {g.detail}")
+            print(
+                f"gripper on {g.port} @ {g.baudrate}, slave {g.slave_id}, profile {g.profile} "
+                f"({g.protocol}): {g.detail}"
+            )
         else:
             print(f"no gripper on {g.port} ({g.detail})")
     return 0 if found else 1

@@ -49,8 +49,11 @@ if TYPE_CHECKING:
     from agpt.learning.nets import AttentionPolicyNet, InitialGraspMlp
 
 #: 2 added the optional tensors output.skip and input.log1p_scale (a version-1 core would ignore
-#: them and mis-read the file, so it must refuse it). The core reads 1 and 2.
-FORMAT_VERSION = 2
+#: them and mis-read the file, so it must refuse it). 3 added the stability tensors
+#: input.projection, input.quantile_x and input.quantile_z; only files that hold one of them say 3,
+#: every other file still says 2. The core reads 1 to 3.
+FORMAT_VERSION = 3
+BASE_FORMAT_VERSION = 2
 # Buffers of the torch modules -> tensor names in the file.
 _BUFFER_NAMES = {
     "in_mean": "input.mean",
@@ -80,10 +83,11 @@ def _base_metadata(
     metrics: Mapping[str, Any] | None,
     placeholder: bool,
     extra: Mapping[str, str] | None = None,
+    version: int = BASE_FORMAT_VERSION,
 ) -> dict[str, str]:
     meta = {
         "agpt.kind": kind,
-        "agpt.format_version": str(FORMAT_VERSION),
+        "agpt.format_version": str(version),
         "agpt.features": json.dumps(list(features)),
         "agpt.outputs": json.dumps(list(outputs)),
         "agpt.normalisation": (
@@ -240,21 +244,54 @@ def export_stability(
     placeholder: bool = False,
     extra: Mapping[str, str] | None = None,
     log1p_scale: npt.ArrayLike | None = None,
+    quantile_x: npt.ArrayLike | None = None,
+    quantile_z: npt.ArrayLike | None = None,
+    projection: npt.ArrayLike | None = None,
 ) -> Path:
     """Write a stability model: density mode (one mixture) or ratio mode (stable and unstable).
 
     ``mean``/``scale`` standardise the raw feature vector before the mixtures (identity when not
     given); the mixtures must have been fitted on standardised features. ``log1p_scale`` [d]
     (optional) compresses features first: x <- log1p(max(x, 0) / c) where c > 0, unchanged
-    where c = 0 (tensor ``input.log1p_scale``)."""
+    where c = 0 (tensor ``input.log1p_scale``). ``quantile_x``/``quantile_z`` [d, q] (optional)
+    then map each feature through its monotone piecewise-linear knots (see
+    ``agpt.learning.stability.apply_quantiles``). ``projection`` [p, d] (optional) maps the
+    standardised vector to the mixtures' p dimensions, u = projection @ z. A file with a
+    quantile table or a projection is format version 3."""
     w, mu, pc = gmm_full_parameters(stable_gmm)
-    d = mu.shape[1]
+    p = mu.shape[1]
+    d = p
+    version = BASE_FORMAT_VERSION
+    new_tensors: dict[str, np.ndarray] = {}
+    if projection is not None:
+        proj = np.asarray(projection, dtype=np.float64)
+        if proj.ndim != 2 or proj.shape[0] != p:
+            raise ValueError(f"projection must have shape ({p}, d), got {proj.shape}")
+        d = proj.shape[1]
+        new_tensors["input.projection"] = proj
+    if (quantile_x is None) != (quantile_z is None):
+        raise ValueError("quantile_x and quantile_z go together")
+    if quantile_x is not None:
+        qx = np.asarray(quantile_x, dtype=np.float64)
+        qz = np.asarray(quantile_z, dtype=np.float64)
+        if qx.ndim != 2 or qx.shape[0] != d or qz.shape != qx.shape or qx.shape[1] < 2:
+            raise ValueError(
+                f"quantile_x/quantile_z must both have shape ({d}, q >= 2), got "
+                f"{qx.shape} and {qz.shape}"
+            )
+        if (np.diff(qx, axis=1) < 0).any() or (np.diff(qz, axis=1) < 0).any():
+            raise ValueError("quantile knots must be non-decreasing along each row")
+        new_tensors["input.quantile_x"] = qx
+        new_tensors["input.quantile_z"] = qz
+    if new_tensors:
+        version = FORMAT_VERSION
     tensors: dict[str, np.ndarray] = {
         "stable.weights": w,
         "stable.means": mu,
         "stable.precisions_cholesky": pc,
         "input.mean": np.zeros(d) if mean is None else np.asarray(mean, dtype=np.float64),
         "input.scale": np.ones(d) if scale is None else np.asarray(scale, dtype=np.float64),
+        **new_tensors,
     }
     if tensors["input.mean"].shape != (d,) or tensors["input.scale"].shape != (d,):
         raise ValueError(f"mean/scale must have shape ({d},)")
@@ -267,8 +304,8 @@ def export_stability(
     mode = "density"
     if unstable_gmm is not None:
         uw, umu, upc = gmm_full_parameters(unstable_gmm)
-        if umu.shape[1] != d:
-            raise ValueError(f"unstable mixture has d={umu.shape[1]}, stable mixture d={d}")
+        if umu.shape[1] != p:
+            raise ValueError(f"unstable mixture has d={umu.shape[1]}, stable mixture d={p}")
         tensors.update(
             {"unstable.weights": uw, "unstable.means": umu, "unstable.precisions_cholesky": upc}
         )
@@ -293,7 +330,15 @@ def export_stability(
             "agpt.threshold": repr(float(threshold)),
             **(extra or {}),
         },
+        version=version,
     )
+    if "input.quantile_x" in tensors:
+        meta["agpt.normalisation"] = (
+            "x <- quantile map (input.quantile_x -> input.quantile_z); "
+            + (meta["agpt.normalisation"])
+        )
+    if "input.projection" in tensors:
+        meta["agpt.normalisation"] += "; u = input.projection @ z"
     return write_model_file(path, tensors, meta)
 
 

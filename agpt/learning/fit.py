@@ -74,6 +74,10 @@ class StabilityTrainConfig:
     #: Density mode: use the paper's [a, b] only if its best ROC point reaches this fraction of
     #: the unconstrained best Youden J (see StabilityEstimator.range_min_j).
     range_min_j: float = 0.5
+    #: Choose compression, projection, components, reg_covar, covariance type (and, with mode
+    #: auto, density vs ratio) by grouped cross-validation over the objects (see
+    #: StabilityEstimator.select); off by default, the settings above are then used as given.
+    select: bool = False
 
 
 @dataclass
@@ -298,6 +302,7 @@ def fit_stability(x: F64, y: np.ndarray, groups: np.ndarray, cfg: StabilityTrain
         compress_columns=pressure_columns(x.shape[1]) if cfg.compress == "log1p" else (),
         compress_factor=cfg.compress_factor,
         range_min_j=cfg.range_min_j,
+        select=cfg.select,
     )
     return est.fit(x, y, groups=groups)
 

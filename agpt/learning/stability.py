@@ -17,13 +17,34 @@ the median positive training value of those columns (``compress_columns``; the f
 the few large readings: on our held-out objects it lifted the one-class density's ROC AUC from
 0.72 to about 0.9, above a random forest on the raw features.
 
+Two more optional stages, both computed by the core too (model format version 3):
+
+* ``quantiles=q`` -- Gaussianise every feature through q quantile knots of its training values
+  (a monotone piecewise-linear map onto standard-normal quantiles, bounded at the ends:
+  ``input.quantile_x`` / ``input.quantile_z``). A mixture on skewed, bimodal or saturating
+  sensor values is shaped by their marginals; a random forest is blind to them.
+* ``projection`` -- a learned linear map of the standardised vector onto p = ``n_projection``
+  directions before the mixtures (``input.projection``): ``pca`` (whitened principal
+  components), ``pls`` (partial least squares directions on the labels), ``discriminant`` (the
+  LDA direction plus the directions along which the two classes' covariances differ most). A
+  projection followed by mixtures is still a Gaussian mixture stability model, in fewer and
+  better-estimated dimensions.
+
+``select=True`` chooses all of these (compression, projection, components, ``reg_covar``,
+covariance type and, for ``mode="auto"``, density against ratio) by grouped cross-validation
+inside :meth:`StabilityEstimator.fit`, within ``select_seconds``; the tried settings and their
+cross-validated ROC AUCs are kept in ``selection_`` and written to the model file.
+
 Works for any feature dimension: nothing here assumes d = 40 or our sensor (the pressure
 columns are passed in).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
+import time
 import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -33,6 +54,53 @@ import numpy as np
 import numpy.typing as npt
 
 Mode = Literal["density", "ratio", "auto"]
+PROJECTIONS = ("none", "pca", "pls", "discriminant")
+COMPRESSIONS = ("none", "log1p", "quantile")
+
+
+@dataclass(frozen=True)
+class Settings:
+    """One point of the model selection: what the estimator's fields would be set to."""
+
+    compress: str = "none"  # none | log1p (the compress_columns) | quantile (every feature)
+    projection: str = "none"
+    n_projection: int = 0
+    n_components: int = 2
+    reg_covar: float = 1e-3
+    covariance_type: str = "full"
+
+    def label(self) -> str:
+        proj = "none" if self.projection == "none" else f"{self.projection}{self.n_projection}"
+        return (
+            f"compress={self.compress} projection={proj} K={self.n_components} "
+            f"reg={self.reg_covar:g} cov={self.covariance_type}"
+        )
+
+
+@dataclass
+class SelectGrid:
+    """The settings model selection tries. Stage 1 crosses compressions and projections with
+    the ``base`` mixture; stage 2 crosses components, reg_covar and covariance types on the best
+    of stage 1; stage 3 tries the projections again with the best mixture."""
+
+    compressions: tuple[str, ...] = ("none", "log1p", "quantile")
+    projections: tuple[tuple[str, int], ...] = (
+        ("none", 0),
+        ("pca", 8),
+        ("pca", 16),
+        ("pls", 4),
+        ("pls", 8),
+        ("pls", 12),
+        ("discriminant", 4),
+        ("discriminant", 8),
+    )
+    n_components: tuple[int, ...] = (1, 2, 3, 4)
+    reg_covar: tuple[float, ...] = (0.03, 0.3, 1.0)
+    covariance_types: tuple[str, ...] = ("full", "diag")
+    base: Settings = field(default_factory=lambda: Settings(n_components=2, reg_covar=0.3))
+    #: Above this many features the unprojected mixtures are not tried (full covariances in
+    #: d = 72 cost most of the selection's time and did not beat the projections).
+    max_unprojected_dim: int = 40
 
 
 @dataclass
@@ -64,10 +132,27 @@ class StabilityEstimator:
     #: Density mode: the paper's range [a, b] counts as degenerate when its best ROC point has
     #: less than this fraction of the unconstrained best Youden J (0 = always take the range).
     range_min_j: float = 0.5
+    #: > 0: Gaussianise every feature through this many quantile knots (after any log1p).
+    quantiles: int = 0
+    #: Linear projection before the mixtures: none | pca | pls | discriminant, onto
+    #: n_projection directions.
+    projection: str = "none"
+    n_projection: int = 8
+    #: Choose compression, projection, components, reg_covar, covariance type (and the mode,
+    #: when mode="auto") by grouped cross-validation in fit(); the fields above are the fallback
+    #: and are overwritten by the chosen settings.
+    select: bool = False
+    select_folds: int = 5
+    select_seconds: float = 60.0  # stop trying new settings after this long (the best so far wins)
+    select_quantiles: int = 50  # knots when selection tries compress=quantile
+    select_grid: SelectGrid = field(default_factory=SelectGrid)
 
     # Fitted state.
     mode_: Literal["density", "ratio"] | None = field(default=None, init=False)
     log1p_scale_: np.ndarray | None = field(default=None, init=False)  # c per column, 0 = raw
+    quantile_x_: np.ndarray | None = field(default=None, init=False)  # [d, q] knots, or None
+    quantile_z_: np.ndarray | None = field(default=None, init=False)
+    projection_: np.ndarray | None = field(default=None, init=False)  # [p, d], or None
     mean_: np.ndarray | None = field(default=None, init=False)
     scale_: np.ndarray | None = field(default=None, init=False)
     stable_: Any = field(default=None, init=False)
@@ -75,6 +160,9 @@ class StabilityEstimator:
     threshold_: float | None = field(default=None, init=False)
     threshold_choice_: ThresholdChoice | None = field(default=None, init=False)
     validation_auc_: dict[str, float] = field(default_factory=dict, init=False)
+    #: select=True: {"chosen": ..., "mode": ..., "cv_auc": ..., "tried": [...], "seconds": ...}
+    selection_: dict[str, Any] = field(default_factory=dict, init=False)
+    settings_: Settings | None = field(default=None, init=False)  # what fit() used
 
     # -- fitting -------------------------------------------------------------------------------
     def fit(
@@ -100,8 +188,21 @@ class StabilityEstimator:
         if g is not None and g.shape[0] != Xa.shape[0]:
             raise ValueError(f"groups has {g.shape[0]} entries, X has {Xa.shape[0]} rows")
 
+        if self.projection not in PROJECTIONS:
+            raise ValueError(f"projection={self.projection!r}: expected one of {PROJECTIONS}")
+        self.settings_ = None
+        self.selection_ = {}
+        if self.select:
+            from threadpoolctl import threadpool_limits  # type: ignore[import-untyped]
+
+            # One BLAS thread: the many small fits thrash when BLAS spreads each over the cores
+            # (20-50x slower on the 2-core machine with another job running).
+            with threadpool_limits(limits=1):
+                self._select(Xa, ya, g)
         mode: Literal["density", "ratio"]
-        if self.mode == "auto":
+        if self.select and self.mode == "auto":
+            mode = self.selection_["mode"]
+        elif self.mode == "auto":
             auc = {m: self._cv_auc(Xa, ya, g, m) for m in ("density", "ratio")}
             self.validation_auc_ = auc
             # NaN (a fold without both classes) never wins.
@@ -114,23 +215,40 @@ class StabilityEstimator:
         self.threshold_ = self.threshold_choice_.threshold
         return self
 
+    def _settings(self) -> Settings:
+        """The settings the fields ask for (select=False), in selection terms."""
+        compress = "log1p" if self.compress_columns else "none"
+        if self.quantiles > 0:
+            compress = "quantile"
+        return Settings(
+            compress,
+            self.projection,
+            self.n_projection if self.projection != "none" else 0,
+            self.n_components,
+            self.reg_covar,
+            self.covariance_type,
+        )
+
     def _compress(self, X: np.ndarray) -> np.ndarray:
         c = self.log1p_scale_
-        if c is None or not c.any():
-            return X
-        on = c > 0
-        out = X.copy()
-        out[:, on] = np.log1p(np.maximum(X[:, on], 0.0) / c[on])
-        return out
+        if c is not None and c.any():
+            on = c > 0
+            X = X.copy()
+            X[:, on] = np.log1p(np.maximum(X[:, on], 0.0) / c[on])
+        if self.quantile_x_ is not None and self.quantile_z_ is not None:
+            X = apply_quantiles(X, self.quantile_x_, self.quantile_z_)
+        return X
 
     def _standardise(self, X: np.ndarray) -> np.ndarray:
+        """Raw features -> what the mixtures see (compressed, standardised, projected)."""
         assert self.mean_ is not None and self.scale_ is not None
         out: np.ndarray = (self._compress(X) - self.mean_) / self.scale_
+        if self.projection_ is not None:
+            out = out @ self.projection_.T
         return out
 
-    def _fit_mixtures(self, X: np.ndarray, y: np.ndarray, mode: str) -> None:
-        from sklearn.mixture import GaussianMixture
-
+    def _fit_transform(self, X: np.ndarray, y: np.ndarray, st: Settings) -> np.ndarray:
+        """Fit the input stages for settings ``st`` on X; returns the mixtures' training data."""
         d = X.shape[1]
         cols = np.asarray(self.compress_columns, dtype=np.int64)
         if cols.size and (cols.min() < 0 or cols.max() >= d):
@@ -138,35 +256,165 @@ class StabilityEstimator:
         if cols.size and not self.compress_factor > 0:
             raise ValueError(f"compress_factor={self.compress_factor}: must be positive")
         self.log1p_scale_ = np.zeros(d)
-        if cols.size:
+        if cols.size and st.compress == "log1p":
             vals = X[:, cols]
             pos = vals[vals > 0]
             # One scale for all compressed columns: a dead taxel cannot give a zero divisor.
             self.log1p_scale_[cols] = self.compress_factor * (
                 float(np.median(pos)) if pos.size else 1.0
             )
+        self.quantile_x_ = self.quantile_z_ = None
         X = self._compress(X)
+        if st.compress == "quantile":
+            q = self.quantiles if self.quantiles > 0 else self.select_quantiles
+            self.quantile_x_, self.quantile_z_ = fit_quantiles(X, q)
+            X = apply_quantiles(X, self.quantile_x_, self.quantile_z_)
         self.mean_ = X.mean(axis=0)
         std = X.std(axis=0)
         # A constant feature (a dead taxel) gets scale 1 instead of a division by zero.
         self.scale_ = np.where(std > 1e-9 * max(1.0, float(np.abs(X).max())), std, 1.0)
-        Z = (X - self.mean_) / self.scale_
+        Z: np.ndarray = (X - self.mean_) / self.scale_
+        self.projection_ = None
+        if st.projection != "none":
+            self.projection_ = fit_projection(Z, y, st.projection, st.n_projection)
+            Z = Z @ self.projection_.T
+        return Z
 
-        def gmm(data: np.ndarray) -> Any:
-            m = GaussianMixture(
-                n_components=min(self.n_components, data.shape[0]),
-                covariance_type=self.covariance_type,
-                max_iter=self.max_iter,
-                init_params=self.init_params,
-                reg_covar=self.reg_covar,
-                random_state=self.random_state,
+    def _fit_mixtures(self, X: np.ndarray, y: np.ndarray, mode: str) -> None:
+        st = self.settings_ if self.settings_ is not None else self._settings()
+        self.settings_ = st
+        Z = self._fit_transform(X, y, st)
+        self.stable_ = self._gmm(Z[y == 1], st)
+        self.unstable_ = self._gmm(Z[y == 0], st) if mode == "ratio" else None
+
+    def _gmm(self, data: np.ndarray, st: Settings) -> Any:
+        return fit_gmm(
+            data,
+            st.n_components,
+            st.covariance_type,
+            st.reg_covar,
+            self.max_iter,
+            self.init_params,
+            self.random_state,
+        )
+
+    # -- model selection ---------------------------------------------------------------------
+    def _folds(self, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None, n: int) -> list[Any]:
+        from sklearn.model_selection import GroupKFold, StratifiedKFold
+
+        if groups is not None and len(np.unique(groups)) >= n:
+            return list(GroupKFold(n_splits=n).split(X, y, groups))
+        splitter = StratifiedKFold(n, shuffle=True, random_state=self.random_state)
+        return list(splitter.split(X, y))
+
+    def _select(self, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None) -> None:
+        """Grouped cross-validation over ``select_grid`` (staged, see :class:`SelectGrid`)."""
+        from sklearn.metrics import roc_auc_score
+
+        t0 = time.perf_counter()
+        grid = self.select_grid
+        n_folds = self.select_folds
+        if n_folds < 2:
+            raise ValueError(f"select_folds={n_folds}: need at least 2")
+        folds = self._folds(X, y, groups, n_folds)
+        grouped = groups is not None and len(np.unique(groups)) >= n_folds
+        d = X.shape[1]
+        compressions = [
+            c for c in grid.compressions if c != "log1p" or len(self.compress_columns) > 0
+        ]
+        for c in compressions:
+            if c not in COMPRESSIONS:
+                raise ValueError(f"select_grid.compressions: {c!r} not in {COMPRESSIONS}")
+        projections = []
+        for kind, k in grid.projections:
+            if kind not in PROJECTIONS:
+                raise ValueError(f"select_grid.projections: {kind!r} not in {PROJECTIONS}")
+            if kind == "none" and d <= grid.max_unprojected_dim:
+                projections.append((kind, 0))
+            elif kind != "none" and k < d:  # a projection onto d or more dimensions adds nothing
+                projections.append((kind, k))
+        if not projections:
+            raise ValueError(f"select_grid.projections: none applies to d={d}")
+        cache: dict[tuple[str, str, int], list[tuple[np.ndarray, np.ndarray]]] = {}
+
+        def fold_data(st: Settings) -> list[tuple[np.ndarray, np.ndarray]]:
+            key = (st.compress, st.projection, st.n_projection)
+            if key not in cache:
+                out = []
+                for tr, te in folds:
+                    f = replace(self, select=False)
+                    ztr = f._fit_transform(X[tr], y[tr], st)
+                    out.append((ztr, f._standardise(X[te])))
+                cache[key] = out
+            return cache[key]
+
+        tried: list[dict[str, Any]] = []
+        best: tuple[float, Settings, str] | None = None
+        modes = ("density", "ratio") if self.mode == "auto" else (self.mode,)
+
+        def evaluate(st: Settings) -> None:
+            nonlocal best
+            if any(t["settings"] == st for t in tried):
+                return
+            if time.perf_counter() - t0 > self.select_seconds and best is not None:
+                return
+            scores = {m: np.full(len(y), np.nan) for m in modes}
+            for (tr, te), (ztr, zte) in zip(folds, fold_data(st), strict=True):
+                ytr = y[tr]
+                if min((ytr == 1).sum(), (ytr == 0).sum()) < max(2, st.n_components):
+                    continue
+                ll_s = self._gmm(ztr[ytr == 1], st).score_samples(zte)
+                if "density" in modes:
+                    scores["density"][te] = ll_s
+                if "ratio" in modes:
+                    scores["ratio"][te] = ll_s - self._gmm(ztr[ytr == 0], st).score_samples(zte)
+            aucs: dict[str, float] = {}
+            for m, sc in scores.items():
+                ok = np.isfinite(sc)
+                aucs[m] = (
+                    float(roc_auc_score(y[ok], sc[ok]))
+                    if ok.sum() > 1 and len(np.unique(y[ok])) == 2
+                    else float("nan")
+                )
+            tried.append({"settings": st, "cv_auc": aucs})
+            for m, a in aucs.items():
+                if np.isfinite(a) and (best is None or a > best[0]):
+                    best = (a, st, m)
+
+        base = grid.base
+        for c in compressions:
+            for kind, k in projections:
+                evaluate(replace(base, compress=c, projection=kind, n_projection=k))
+        if best is None:
+            raise ValueError(
+                "model selection: no setting could be scored (too few samples of a class per fold)"
             )
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # ConvergenceWarning is reported through metrics
-                return m.fit(data)
-
-        self.stable_ = gmm(Z[y == 1])
-        self.unstable_ = gmm(Z[y == 0]) if mode == "ratio" else None
+        b = best[1]
+        for k in grid.n_components:
+            for reg in grid.reg_covar:
+                for cov in grid.covariance_types:
+                    evaluate(replace(b, n_components=k, reg_covar=reg, covariance_type=cov))
+        b = best[1]
+        for kind, k in projections:
+            evaluate(replace(b, projection=kind, n_projection=k))
+        auc, chosen, mode = best
+        at_chosen = next(t["cv_auc"] for t in tried if t["settings"] == chosen)
+        self.settings_ = chosen
+        self.validation_auc_ = dict(at_chosen)
+        self.selection_ = {
+            "chosen": dataclasses.asdict(chosen),
+            "label": chosen.label(),
+            "mode": mode,
+            "cv_auc": auc,
+            "folds": len(folds),
+            "grouped": grouped,
+            "seconds": time.perf_counter() - t0,
+            "budget_exhausted": time.perf_counter() - t0 > self.select_seconds,
+            "tried": [
+                {"label": t["settings"].label(), **{f"auc_{m}": v for m, v in t["cv_auc"].items()}}
+                for t in tried
+            ],
+        }
 
     def _cv_auc(self, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None, mode: str) -> float:
         from sklearn.metrics import roc_auc_score
@@ -185,8 +433,9 @@ class StabilityEstimator:
                 continue
             if mode == "ratio" and (y[train] == 0).sum() < self.n_components:
                 continue
-            fold = replace(self, mode=mode)  # type: ignore[arg-type]  # same settings, unfitted
+            fold = replace(self, mode=mode, select=False)  # type: ignore[arg-type]  # unfitted
             fold.mode_ = mode  # type: ignore[assignment]
+            fold.settings_ = self.settings_
             fold._fit_mixtures(X[train], y[train], mode)
             scores[test] = fold.score(X[test])
         ok = np.isfinite(scores)
@@ -252,10 +501,10 @@ class StabilityEstimator:
         if self.stable_ is None:
             raise RuntimeError("StabilityEstimator is not fitted")
         Xa = np.asarray(X, dtype=np.float64)
-        if Xa.ndim != 2 or Xa.shape[1] != self.stable_.means_.shape[1]:
-            raise ValueError(
-                f"X must have shape (n, {self.stable_.means_.shape[1]}), got {Xa.shape}"
-            )
+        assert self.mean_ is not None
+        d = self.mean_.shape[0]
+        if Xa.ndim != 2 or Xa.shape[1] != d:
+            raise ValueError(f"X must have shape (n, {d}), got {Xa.shape}")
         Z = self._standardise(Xa)
         s: np.ndarray = self.stable_.score_samples(Z)
         if self.unstable_ is not None:
@@ -290,7 +539,13 @@ class StabilityEstimator:
         if choice is not None and choice.search_range is not None:
             extra["agpt.stability.paper_range"] = repr(list(choice.search_range))
             extra["agpt.stability.range_degenerate"] = "1" if choice.degenerate else "0"
-        all_metrics = {"validation_auc": self.validation_auc_, **(metrics or {})}
+        all_metrics: dict[str, Any] = {"validation_auc": self.validation_auc_}
+        if self.settings_ is not None:
+            extra["agpt.stability.settings"] = json.dumps(dataclasses.asdict(self.settings_))
+        if self.selection_:
+            sel = {k: v for k, v in self.selection_.items() if k != "tried"}
+            all_metrics["selection"] = {**sel, "tried": len(self.selection_["tried"])}
+        all_metrics.update(metrics or {})
         return export_stability(
             self.stable_,
             path,
@@ -303,7 +558,110 @@ class StabilityEstimator:
             metrics=all_metrics,
             extra=extra,
             log1p_scale=self.log1p_scale_,
+            quantile_x=self.quantile_x_,
+            quantile_z=self.quantile_z_,
+            projection=self.projection_,
         )
+
+
+def fit_gmm(
+    data: np.ndarray,
+    n_components: int,
+    covariance_type: str,
+    reg_covar: float,
+    max_iter: int = 100,
+    init_params: str = "kmeans",
+    random_state: int = 0,
+) -> Any:
+    """A scikit-learn GaussianMixture fitted on data (ConvergenceWarning silenced)."""
+    from sklearn.mixture import GaussianMixture
+
+    m = GaussianMixture(
+        n_components=min(n_components, data.shape[0]),
+        covariance_type=covariance_type,
+        max_iter=max_iter,
+        init_params=init_params,
+        reg_covar=reg_covar,
+        random_state=random_state,
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # ConvergenceWarning is reported through metrics
+        return m.fit(data)
+
+
+def fit_quantiles(X: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray]:
+    """Knots (qx, qz) [d, q] that Gaussianise each column of X: qx = the empirical quantiles at
+    p_j = (j + 1/2) / q, qz = the standard-normal quantiles there. Tied knots (a value held by
+    many samples) share the mean of their qz, so the map is continuous and a tied value lands in
+    the middle of its probability mass."""
+    from scipy.stats import norm
+
+    if q < 2:
+        raise ValueError(f"quantiles={q}: need at least 2 knots")
+    probs = (np.arange(q) + 0.5) / q
+    qx = np.quantile(X, probs, axis=0).T.copy()  # [d, q]
+    z = norm.ppf(probs)
+    qz = np.tile(z, (X.shape[1], 1))
+    for i in range(X.shape[1]):
+        row = qx[i]
+        start = 0
+        for j in range(1, q + 1):
+            if j == q or row[j] != row[start]:
+                if j - start > 1:
+                    qz[i, start:j] = z[start:j].mean()
+                start = j
+    return np.ascontiguousarray(qx), np.ascontiguousarray(qz)
+
+
+def apply_quantiles(X: np.ndarray, qx: np.ndarray, qz: np.ndarray) -> np.ndarray:
+    """The core's quantile map, column by column: qz[i, 0] up to qx[i, 0], qz[i, -1] from
+    qx[i, -1] on, linear inside the segment that starts at the last knot <= x (the same
+    arithmetic as cpp/src/gmm.cpp, so the two agree to rounding)."""
+    out = np.empty_like(X, dtype=np.float64)
+    q = qx.shape[1]
+    for i in range(X.shape[1]):
+        kx, kz, v = qx[i], qz[i], X[:, i]
+        j = np.clip(np.searchsorted(kx, v, side="right") - 1, 0, q - 2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inner = kz[j] + (v - kx[j]) * (kz[j + 1] - kz[j]) / (kx[j + 1] - kx[j])
+        out[:, i] = np.where(v <= kx[0], kz[0], np.where(v >= kx[-1], kz[-1], inner))
+    return out
+
+
+def fit_projection(Z: np.ndarray, y: np.ndarray, kind: str, p: int) -> np.ndarray:
+    """A learned linear map P [p, d] of standardised features Z [n, d]; each row scaled so the
+    projected training data has unit variance.
+
+    ``pca``: the p leading principal directions (whitened PCA). ``pls``: p partial least squares
+    directions on the labels. ``discriminant``: the LDA direction and the p - 1 directions along
+    which the stable and unstable covariances differ most (generalised eigenvectors of the two,
+    by |log eigenvalue|: where a ratio of Gaussians separates the classes by spread)."""
+    import scipy.linalg as sl
+
+    n, d = Z.shape
+    p = max(1, min(p, d))
+    if kind == "pca":
+        _, V = np.linalg.eigh(np.cov(Z, rowvar=False))
+        W = V[:, ::-1][:, :p]
+    elif kind == "pls":
+        from sklearn.cross_decomposition import PLSRegression
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            W = PLSRegression(n_components=min(p, n - 1), scale=False).fit(Z, y).x_rotations_
+    elif kind == "discriminant":
+        shrink = 0.1 * np.eye(d)
+        s1 = np.cov(Z[y == 1], rowvar=False) + shrink
+        s0 = np.cov(Z[y == 0], rowvar=False) + shrink
+        lda = np.linalg.solve((s1 + s0) / 2, Z[y == 1].mean(axis=0) - Z[y == 0].mean(axis=0))
+        ev, V = sl.eigh(s1, s0)
+        order = np.argsort(-np.abs(np.log(ev)))[: p - 1]
+        W = np.column_stack([lda, V[:, order]])
+    else:
+        raise ValueError(f"projection={kind!r}: expected one of {PROJECTIONS[1:]}")
+    sd = (Z @ W).std(axis=0)
+    W = W / np.where(sd > 1e-12, sd, 1.0)
+    return np.ascontiguousarray(W.T)
 
 
 def _check_xy(X: npt.ArrayLike, y: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:

@@ -235,7 +235,8 @@ PYBIND11_MODULE(AGPT_MODULE_NAME, m) {
 
   py::class_<StabilityScorer, std::shared_ptr<StabilityScorer>>(
       m, "StabilityScorer", py::module_local(),
-      "Standardise, then GMM density or stable/unstable log-likelihood ratio; higher = stabler.")
+      "Compress, standardise, optionally project, then GMM density or stable/unstable "
+      "log-likelihood ratio; higher = stabler.")
       .def_static(
           "from_arrays",
           [](const std::map<std::string, py::array>& tensors, const Metadata& meta) {
@@ -259,6 +260,10 @@ PYBIND11_MODULE(AGPT_MODULE_NAME, m) {
           },
           py::arg("x"), "Scores of each row of x: float64 [n, d] (allocates; not per tick).")
       .def_property_readonly("dim", &StabilityScorer::dim)
+      .def_property_readonly("mixture_dim", &StabilityScorer::mixture_dim,
+                             "The mixtures' dimension (the projection's rows, else dim).")
+      .def_property_readonly("has_projection", &StabilityScorer::has_projection)
+      .def_property_readonly("has_quantiles", &StabilityScorer::has_quantiles)
       .def_property_readonly("threshold", &StabilityScorer::threshold)
       .def_property_readonly("mode", [](const StabilityScorer& s) {
         return s.mode() == StabilityScorer::Mode::Ratio ? "ratio" : "density";

@@ -114,17 +114,33 @@ double GmmScorer::log_likelihood(const double* x) const {
 
 StabilityScorer::StabilityScorer(Eigen::VectorXd mean, Eigen::VectorXd scale, GmmScorer stable,
                                  std::unique_ptr<GmmScorer> unstable, double threshold)
-    : mean_(std::move(mean)), stable_(std::move(stable)), unstable_(std::move(unstable)),
-      threshold_(threshold) {
-  const int d = stable_.dim();
+    : StabilityScorer(std::move(mean), std::move(scale), MatrixXdR(), std::move(stable),
+                      std::move(unstable), threshold) {}
+
+StabilityScorer::StabilityScorer(Eigen::VectorXd mean, Eigen::VectorXd scale, MatrixXdR projection,
+                                 GmmScorer stable, std::unique_ptr<GmmScorer> unstable,
+                                 double threshold)
+    : mean_(std::move(mean)), proj_(std::move(projection)), stable_(std::move(stable)),
+      unstable_(std::move(unstable)), threshold_(threshold) {
+  const int p = stable_.dim();
+  const auto d = has_projection() ? proj_.cols() : static_cast<Eigen::Index>(p);
+  if (has_projection() && proj_.rows() != p) {
+    throw ModelError("stability scorer: input.projection has " + std::to_string(proj_.rows()) +
+                     " rows, the mixture has d=" + std::to_string(p));
+  }
+  if (has_projection() && !proj_.allFinite()) {
+    throw ModelError("stability scorer: input.projection holds NaN or infinity");
+  }
   if (mean_.size() != d || scale.size() != d) {
     throw ModelError("stability scorer: input.mean/input.scale have " +
                      std::to_string(mean_.size()) + "/" + std::to_string(scale.size()) +
-                     " entries, the mixture has d=" + std::to_string(d));
+                     " entries, " +
+                     (has_projection() ? "the projection has " + std::to_string(d) + " columns"
+                                       : "the mixture has d=" + std::to_string(p)));
   }
-  if (unstable_ && unstable_->dim() != d) {
+  if (unstable_ && unstable_->dim() != p) {
     throw ModelError("stability scorer: unstable mixture has d=" +
-                     std::to_string(unstable_->dim()) + ", stable mixture d=" + std::to_string(d));
+                     std::to_string(unstable_->dim()) + ", stable mixture d=" + std::to_string(p));
   }
   if (!(scale.array() > 0.0).all() || !scale.allFinite() || !mean_.allFinite()) {
     throw ModelError("stability scorer: input.scale must be positive and finite, input.mean finite");
@@ -132,6 +148,7 @@ StabilityScorer::StabilityScorer(Eigen::VectorXd mean, Eigen::VectorXd scale, Gm
   if (!std::isfinite(threshold_)) throw ModelError("stability scorer: threshold is not finite");
   inv_scale_ = scale.cwiseInverse();
   z_.resize(d);
+  if (has_projection()) u_.resize(p);
 }
 
 std::shared_ptr<StabilityScorer> StabilityScorer::from_tensors(const TensorDict& t,
@@ -155,27 +172,56 @@ std::shared_ptr<StabilityScorer> StabilityScorer::from_tensors(const TensorDict&
     return GmmScorer(static_cast<int>(k), static_cast<int>(d), w.as<double>(), m.as<double>(),
                      u.as<double>());
   };
+  // Tensors a version-2 reader would not know: it would ignore them and score something else.
+  for (const char* name : {"input.projection", "input.quantile_x", "input.quantile_z"}) {
+    auto v = meta.find("agpt.format_version");
+    if (t.count(name) && v != meta.end() && (v->second == "1" || v->second == "2")) {
+      throw ModelError(std::string("tensor '") + name + "' needs agpt.format_version 3, the file says " +
+                       v->second);
+    }
+  }
   GmmScorer stable = mixture("stable");
-  const std::int64_t d = stable.dim();
+  const std::int64_t p = stable.dim();
   std::unique_ptr<GmmScorer> unstable;
   if (mode == "ratio") {
     unstable = std::make_unique<GmmScorer>(mixture("unstable"));
-    if (unstable->dim() != d) {
+    if (unstable->dim() != p) {
       throw ModelError("tensor 'unstable.means': dimension " + std::to_string(unstable->dim()) +
-                       " differs from the stable mixture's " + std::to_string(d));
+                       " differs from the stable mixture's " + std::to_string(p));
     }
   } else if (t.count("unstable.weights")) {
     throw ModelError("mode 'density' but the file holds an unstable mixture (unstable.weights)");
+  }
+  std::int64_t d = p;
+  MatrixXdR projection;
+  if (t.count("input.projection")) {
+    const Tensor& pr = require_tensor_rank(t, "input.projection", DType::F64, 2);
+    if (pr.shape[0] != p) {
+      throw ModelError("tensor 'input.projection': expected " + std::to_string(p) +
+                       " rows (the mixtures' dimension), got shape " + shape_str(pr.shape));
+    }
+    d = pr.shape[1];
+    projection = Eigen::Map<const MatrixXdR>(pr.as<double>(), p, d);
   }
   const Tensor& mean = require_tensor(t, "input.mean", DType::F64, {d});
   const Tensor& scale = require_tensor(t, "input.scale", DType::F64, {d});
   auto scorer = std::make_shared<StabilityScorer>(
       Eigen::Map<const Eigen::VectorXd>(mean.as<double>(), d),
-      Eigen::Map<const Eigen::VectorXd>(scale.as<double>(), d), std::move(stable),
-      std::move(unstable), threshold);
+      Eigen::Map<const Eigen::VectorXd>(scale.as<double>(), d), std::move(projection),
+      std::move(stable), std::move(unstable), threshold);
   if (t.count("input.log1p_scale")) {
     const Tensor& c = require_tensor(t, "input.log1p_scale", DType::F64, {d});
     scorer->set_compression(Eigen::Map<const Eigen::VectorXd>(c.as<double>(), d));
+  }
+  if (t.count("input.quantile_x") || t.count("input.quantile_z")) {
+    const Tensor& qx = require_tensor_rank(t, "input.quantile_x", DType::F64, 2);
+    const Tensor& qz = require_tensor(t, "input.quantile_z", DType::F64, qx.shape);
+    if (qx.shape[0] != d) {
+      throw ModelError("tensor 'input.quantile_x': expected " + std::to_string(d) +
+                       " rows (one per feature), got shape " + shape_str(qx.shape));
+    }
+    scorer->set_quantiles(Eigen::Map<const MatrixXdR>(qx.as<double>(), qx.shape[0], qx.shape[1]),
+                          Eigen::Map<const MatrixXdR>(qz.as<double>(), qz.shape[0], qz.shape[1]));
   }
   return scorer;
 }
@@ -200,12 +246,59 @@ void StabilityScorer::set_compression(const Eigen::VectorXd& c) {
   }
 }
 
+void StabilityScorer::set_quantiles(const MatrixXdR& qx, const MatrixXdR& qz) {
+  if (qx.rows() != mean_.size() || qz.rows() != qx.rows() || qz.cols() != qx.cols()) {
+    throw ModelError("stability scorer: input.quantile_x/input.quantile_z must both be [" +
+                     std::to_string(mean_.size()) + ", q], got [" + std::to_string(qx.rows()) +
+                     ", " + std::to_string(qx.cols()) + "] and [" + std::to_string(qz.rows()) +
+                     ", " + std::to_string(qz.cols()) + "]");
+  }
+  if (qx.cols() < 2) throw ModelError("stability scorer: input.quantile_x needs at least 2 knots");
+  if (!qx.allFinite() || !qz.allFinite()) {
+    throw ModelError("stability scorer: input.quantile_x/input.quantile_z hold NaN or infinity");
+  }
+  for (Eigen::Index i = 0; i < qx.rows(); ++i) {
+    for (Eigen::Index j = 1; j < qx.cols(); ++j) {
+      if (qx(i, j) < qx(i, j - 1) || qz(i, j) < qz(i, j - 1)) {
+        throw ModelError("stability scorer: quantile knots of feature " + std::to_string(i) +
+                         " are not non-decreasing (input.quantile_" +
+                         (qx(i, j) < qx(i, j - 1) ? "x" : "z") + "[" + std::to_string(i) + ", " +
+                         std::to_string(j) + "])");
+      }
+    }
+  }
+  qx_ = qx;
+  qz_ = qz;
+}
+
 double StabilityScorer::score(const double* x) const {
   z_ = Eigen::Map<const Eigen::VectorXd>(x, mean_.size());
   for (const int i : compressed_) z_[i] = std::log1p(std::max(z_[i], 0.0) * inv_compress_[i]);
+  if (has_quantiles()) {
+    const Eigen::Index q = qx_.cols();
+    for (Eigen::Index i = 0; i < z_.size(); ++i) {
+      const double* kx = qx_.data() + i * q;  // row-major: row i is contiguous
+      const double* kz = qz_.data() + i * q;
+      const double v = z_[i];
+      if (v <= kx[0]) {
+        z_[i] = kz[0];
+      } else if (v >= kx[q - 1]) {
+        z_[i] = kz[q - 1];
+      } else {
+        // The last knot <= v; kx[j + 1] > v >= kx[j], so the segment is never empty.
+        const Eigen::Index j = (std::upper_bound(kx, kx + q, v) - kx) - 1;
+        z_[i] = kz[j] + (v - kx[j]) * (kz[j + 1] - kz[j]) / (kx[j + 1] - kx[j]);
+      }
+    }
+  }
   z_ = (z_ - mean_).cwiseProduct(inv_scale_);
-  double s = stable_.log_likelihood(z_.data());
-  if (unstable_) s -= unstable_->log_likelihood(z_.data());
+  const double* m = z_.data();
+  if (has_projection()) {
+    u_.noalias() = proj_ * z_;
+    m = u_.data();
+  }
+  double s = stable_.log_likelihood(m);
+  if (unstable_) s -= unstable_->log_likelihood(m);
   return s;
 }
 

@@ -2,7 +2,7 @@
 
 namespace agpt {
 
-void check_kind(const ModelFile& f, const std::string& kind) {
+void check_kind(const ModelFile& f, const std::string& kind, int max_version) {
   auto it = f.metadata.find("agpt.kind");
   if (it == f.metadata.end()) {
     throw ModelError(f.path + ": missing metadata field 'agpt.kind' (not an agpt model file?)");
@@ -14,13 +14,13 @@ void check_kind(const ModelFile& f, const std::string& kind) {
   auto v = f.metadata.find("agpt.format_version");
   if (v == f.metadata.end()) throw ModelError(f.path + ": missing metadata field 'agpt.format_version'");
   bool known = false;
-  for (int k = kMinModelFormatVersion; k <= kModelFormatVersion; ++k) {
+  for (int k = kMinModelFormatVersion; k <= max_version; ++k) {
     known = known || v->second == std::to_string(k);
   }
   if (!known) {
     throw ModelError(f.path + ": metadata field 'agpt.format_version' is '" + v->second +
                      "', this build reads versions " + std::to_string(kMinModelFormatVersion) +
-                     " to " + std::to_string(kModelFormatVersion));
+                     " to " + std::to_string(max_version));
   }
 }
 

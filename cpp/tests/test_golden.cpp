@@ -47,6 +47,22 @@ TEST(gmm_density_matches_sklearn_golden) {
   }
 }
 
+TEST(projected_gmm_ratio_matches_python_golden) {
+  // log1p, quantile knots (ties, both ends), standardisation, projection 10 -> 4, ratio.
+  ModelFile f = golden("stability_projected.safetensors");
+  check_kind(f, "stability");
+  auto scorer = StabilityScorer::from_tensors(f.tensors, f.metadata);
+  const Tensor& x = f.tensors.at("golden.x");
+  const Tensor& score = f.tensors.at("golden.score");
+  CHECK(scorer->dim() == x.shape[1]);
+  CHECK(scorer->mixture_dim() == f.tensors.at("golden.u").shape[1]);
+  CHECK(scorer->has_projection() && scorer->has_quantiles());
+  CHECK(scorer->mode() == StabilityScorer::Mode::Ratio);
+  for (std::int64_t i = 0; i < x.shape[0]; ++i) {
+    CHECK_REL(scorer->score(x.as<double>() + i * x.shape[1]), score.as<double>()[i], 1e-9);
+  }
+}
+
 TEST(mlp_matches_torch_golden) {
   ModelFile f = golden("initial_grasp.safetensors");
   check_kind(f, "initial_grasp");

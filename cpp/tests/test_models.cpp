@@ -3,6 +3,7 @@
 #include "test_main.hpp"
 
 #include <cstring>
+#include <utility>
 
 using namespace agpt;
 
@@ -26,12 +27,51 @@ TEST(truncated_files_are_refused) {
 TEST(wrong_kind_and_version) {
   ModelFile f = golden("adaptation.safetensors");
   CHECK_THROWS(check_kind(f, "stability"), ModelError, "expected 'stability'");
-  f.metadata["agpt.format_version"] = "3";
+  f.metadata["agpt.format_version"] = "4";
   CHECK_THROWS(check_kind(f, "adaptation"), ModelError, "agpt.format_version");
   f.metadata["agpt.format_version"] = "1";  // files from before output.skip / input.log1p_scale
   check_kind(f, "adaptation");
   f.metadata["agpt.format_version"] = "2";
   check_kind(f, "adaptation");
+  f.metadata["agpt.format_version"] = "3";  // files with a projection or quantile tables
+  check_kind(f, "adaptation");
+}
+
+TEST(projected_stability_file_is_version_3_and_refused_by_an_older_reader) {
+  ModelFile f = golden("stability_projected.safetensors");
+  CHECK(f.metadata.at("agpt.format_version") == "3");
+  check_kind(f, "stability");
+  // A core that reads up to version 2 (the one before the projection) refuses the file.
+  CHECK_THROWS(check_kind(f, "stability", 2), ModelError, "reads versions 1 to 2");
+  // Stamped 2, the projection would be ignored by such a core: this one refuses it too.
+  f.metadata["agpt.format_version"] = "2";
+  CHECK_THROWS(StabilityScorer::from_tensors(f.tensors, f.metadata), ModelError,
+               "needs agpt.format_version 3");
+}
+
+TEST(projected_stability_shape_and_knot_checks) {
+  {
+    ModelFile f = golden("stability_projected.safetensors");
+    Tensor& pr = f.tensors.at("input.projection");
+    pr.shape = {pr.shape[0] + 1, pr.shape[1]};
+    pr.bytes.resize(pr.bytes.size() + static_cast<std::size_t>(pr.shape[1]) * 8, 0);
+    CHECK_THROWS(StabilityScorer::from_tensors(f.tensors, f.metadata), ModelError,
+                 "input.projection");
+  }
+  {
+    ModelFile f = golden("stability_projected.safetensors");
+    Tensor& qx = f.tensors.at("input.quantile_x");
+    double* v = reinterpret_cast<double*>(qx.bytes.data());
+    std::swap(v[0], v[qx.shape[1] - 1]);  // feature 0's knots out of order
+    CHECK_THROWS(StabilityScorer::from_tensors(f.tensors, f.metadata), ModelError,
+                 "not non-decreasing");
+  }
+  {
+    ModelFile f = golden("stability_projected.safetensors");
+    f.tensors.erase("input.quantile_z");
+    CHECK_THROWS(StabilityScorer::from_tensors(f.tensors, f.metadata), ModelError,
+                 "input.quantile_z");
+  }
 }
 
 TEST(shape_errors_name_the_tensor) {

@@ -146,3 +146,132 @@ def test_a_file_with_a_bad_compression_tensor_is_refused(tmp_path: Path) -> None
         save_file(tensors, str(path), metadata=meta)
         with pytest.raises(ModelError, match=pattern):
             load_stability(path)
+
+
+# -- quantile map, projection, model selection (format version 3) ------------------------------
+@pytest.mark.parametrize(
+    ("projection", "quantiles", "mode"),
+    [
+        ("pca", 0, "ratio"),
+        ("pls", 12, "ratio"),
+        ("discriminant", 12, "density"),
+        ("none", 12, "ratio"),
+    ],
+)
+def test_projection_and_quantiles_score_the_same_in_core(
+    tmp_path: Path, projection: str, quantiles: int, mode: str
+) -> None:
+    X, y, groups = _data(12)
+    X[:40, 3] = 250.0  # a value many rows hold: tied quantile knots
+    est = StabilityEstimator(
+        mode=mode,  # type: ignore[arg-type]
+        projection=projection,
+        n_projection=4,
+        quantiles=quantiles,
+        compress_columns=(0, 1),
+    ).fit(X, y, groups=groups)
+    path = est.save(tmp_path / "s.safetensors")
+    core = load_stability(path)
+    assert core.metadata["agpt.format_version"] == "3"
+    assert core.native.has_projection == (projection != "none")
+    assert core.native.has_quantiles == (quantiles > 0)
+    assert core.native.mixture_dim == (4 if projection != "none" else 12)
+    assert core.dim == 12
+    far = np.vstack([X, X[:5] * 100.0, X[:5] * -3.0])  # beyond the knots at both ends
+    assert_rel_close(core.score_batch(np.ascontiguousarray(far)), est.score(far), 1e-9)
+
+
+def test_files_without_the_new_stages_stay_version_2(tmp_path: Path) -> None:
+    X, y, groups = _data(6)
+    est = StabilityEstimator(mode="ratio", compress_columns=(0,)).fit(X, y, groups=groups)
+    assert (
+        load_stability(est.save(tmp_path / "s.safetensors")).metadata["agpt.format_version"] == "2"
+    )
+
+
+def test_a_projected_file_claiming_version_2_is_refused(tmp_path: Path) -> None:
+    """A version-2 core would ignore input.projection; the file must say 3, or be refused."""
+    from safetensors.numpy import load_file, save_file
+
+    from agpt.core import ModelError, native
+    from agpt.core.models import read_metadata
+
+    X, y, _ = _data(8)
+    path = (
+        StabilityEstimator(mode="ratio", projection="pls", n_projection=3)
+        .fit(X, y)
+        .save(tmp_path / "s.safetensors")
+    )
+    tensors, meta = load_file(str(path)), read_metadata(path)
+    assert meta["agpt.format_version"] == "3" and native.MODEL_FORMAT_VERSION == 3
+    meta["agpt.format_version"] = "2"
+    save_file(tensors, str(path), metadata=meta)
+    with pytest.raises(ModelError, match=r"input\.projection.*needs agpt\.format_version 3"):
+        load_stability(path)
+
+
+def test_selection_picks_the_best_grouped_cv_setting(tmp_path: Path) -> None:
+    from agpt.learning.stability import SelectGrid, Settings
+
+    X, y, groups = _data(10, n=400)
+    grid = SelectGrid(
+        compressions=("none", "quantile"),
+        projections=(("none", 0), ("pls", 3)),
+        n_components=(1, 2),
+        reg_covar=(0.1,),
+        covariance_types=("full",),
+        base=Settings(n_components=1, reg_covar=0.1),
+    )
+    est = StabilityEstimator(
+        mode="auto", select=True, select_folds=3, select_grid=grid, select_seconds=1e9
+    ).fit(X, y, groups=groups)
+    sel = est.selection_
+    assert sel["grouped"] and sel["folds"] == 3
+    best = max(max(v for k, v in t.items() if k.startswith("auc_")) for t in sel["tried"])
+    assert sel["cv_auc"] == best
+    assert est.settings_ is not None and est.settings_.label() == sel["label"]
+    assert est.mode_ == sel["mode"]
+    # Deterministic: the same data give the same choice.
+    again = StabilityEstimator(
+        mode="auto", select=True, select_folds=3, select_grid=grid, select_seconds=1e9
+    ).fit(X, y, groups=groups)
+    assert again.selection_["label"] == sel["label"]
+    np.testing.assert_array_equal(again.score(X), est.score(X))
+    core = load_stability(est.save(tmp_path / "s.safetensors"))
+    assert_rel_close(core.score_batch(X), est.score(X), 1e-9)
+    assert core.metrics["selection"]["label"] == sel["label"]
+
+
+def test_bad_projection_setting_is_refused() -> None:
+    X, y, groups = _data(5)
+    with pytest.raises(ValueError, match="projection='lda2'"):
+        StabilityEstimator(projection="lda2").fit(X, y, groups=groups)
+
+
+def test_the_shipped_stability_model_scores_as_its_tensors_say(models_dir: Path) -> None:
+    """The shipped file (format 2, no projection) is scored as before: log1p, standardise,
+    mixtures, computed here from its tensors with scikit-learn arithmetic."""
+    from safetensors.numpy import load_file
+    from sklearn.mixture import GaussianMixture
+
+    path = models_dir / "stability.safetensors"
+    t = load_file(str(path))
+    core = load_stability(path)
+    assert "input.projection" not in t and core.native.mixture_dim == core.dim
+
+    def gmm(prefix: str) -> GaussianMixture:
+        g = GaussianMixture(n_components=len(t[f"{prefix}.weights"]), covariance_type="full")
+        g.weights_, g.means_ = t[f"{prefix}.weights"], t[f"{prefix}.means"]
+        g.precisions_cholesky_ = t[f"{prefix}.precisions_cholesky"]
+        return g
+
+    rng = np.random.default_rng(0)
+    x = np.abs(rng.normal(size=(50, core.dim))) * 30.0
+    c = t.get("input.log1p_scale", np.zeros(core.dim))
+    xc = x.copy()
+    xc[:, c > 0] = np.log1p(np.maximum(x[:, c > 0], 0.0) / c[c > 0])
+    z = (xc - t["input.mean"]) / t["input.scale"]
+    ref = gmm("stable").score_samples(z)
+    if core.mode == "ratio":
+        ref = ref - gmm("unstable").score_samples(z)
+    assert_rel_close(core.score_batch(x), ref, 1e-9)

@@ -58,11 +58,18 @@ from agpt.hardware.base import (
     TactileSensor,
 )
 from agpt.hardware.emulated.arm_server import ArmLinkServer
+from agpt.hardware.emulated.eg2_4b_slave import EG2FrameSlave
 from agpt.hardware.emulated.faults import FaultConfig, FaultInjector
 from agpt.hardware.emulated.modbus_slave import EG2ModbusSlave
 from agpt.hardware.emulated.tactile_board import TactileBoardEmulator
 from agpt.hardware.errors import HardwareError
-from agpt.hardware.profiles import EG2_4C2, ModbusGripperProfile, get_profile
+from agpt.hardware.profiles import (
+    EG2_4C2,
+    FramedGripperProfile,
+    GripperProfile,
+    ModbusGripperProfile,
+    get_profile,
+)
 
 if TYPE_CHECKING:
     from agpt.sim.world import SimTruth, SimWorld
@@ -99,8 +106,9 @@ class RigConfig:
     pull_delay_s: float = 1.0
     pull_duration_s: float = 3.0
     pull_rise_s: float = 1.0
-    # The device as the host sees it (what agpt-controller's _run_hw expects).
-    profile: ModbusGripperProfile = EG2_4C2
+    # The device as the host sees it (what agpt-controller's _run_hw expects): an EG2 Modbus RTU
+    # slave, or the EG2-4B1's framed protocol for a FramedGripperProfile (``eg2-4b1``).
+    profile: GripperProfile = EG2_4C2
     slave_id: int = 1
     turnaround_s: float = 0.001  # reply turnaround of the emulated slave (plus wire time)
     #: Behind real time by more than this (host stalled): skip ahead, counted in frames_skipped,
@@ -287,13 +295,25 @@ class SimRig:
         self.world.connect()
         self.gripper = _LockedGripper(self, self.world.gripper)
         self.tactile = _LockedTactile(self, self.world.tactile)
-        self.slave = EG2ModbusSlave(
-            self.gripper,
-            cfg.profile,
-            cfg.slave_id,
-            injector=self.gripper_faults,
-            turnaround_s=cfg.turnaround_s,
-        )
+        self.slave: EG2ModbusSlave | EG2FrameSlave
+        if isinstance(cfg.profile, FramedGripperProfile):
+            self.slave = EG2FrameSlave(
+                self.gripper,
+                cfg.profile,
+                cfg.slave_id,
+                injector=self.gripper_faults,
+                turnaround_s=cfg.turnaround_s,
+            )
+        elif isinstance(cfg.profile, ModbusGripperProfile):
+            self.slave = EG2ModbusSlave(
+                self.gripper,
+                cfg.profile,
+                cfg.slave_id,
+                injector=self.gripper_faults,
+                turnaround_s=cfg.turnaround_s,
+            )
+        else:
+            raise ValueError(f"no emulated device for profile {cfg.profile.name!r}")
         try:
             self.board = TactileBoardEmulator(
                 self.tactile, rate_hz=cfg.rate_hz, injector=self.tactile_faults
@@ -334,7 +354,7 @@ class SimRig:
         return float(self.world.object.width_mm)
 
     @property
-    def host_profile(self) -> ModbusGripperProfile:
+    def host_profile(self) -> GripperProfile:
         """The register profile with the simulated gripper's force scale and stroke: what a host
         must use to read ``force_n`` in true newtons (the sim's force = 1000 is 20 N, the
         shipped ``eg2-4c2`` profile says 40 N; device units on the wire are the same)."""
@@ -537,8 +557,12 @@ class SimRig:
         )
 
     def setpoint_writes(self) -> list[tuple[float, GripperCommand]]:
-        """Every set-point block write the slave executed, as (time.monotonic(), command)."""
+        """Every set-point block write the slave executed, as (time.monotonic(), command); on
+        the framed protocol every accepted motion request, as the command it gave the device."""
+        if isinstance(self.slave, EG2FrameSlave):
+            return self.slave.motion_commands()
         p = self.config.profile
+        assert isinstance(p, ModbusGripperProfile)
         out = []
         for w in list(self.slave.write_log):
             if w.address == p.setpoint_start and len(w.values) == p.setpoint_count:
@@ -720,7 +744,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         arm_opt = f" --arm-port {aport}" if aport else ""
         p = config.profile
         print(f"agpt-emulate: {config.object_name} ({rig.object_width_mm:g} mm) on the simulator")
-        print(f"  gripper port: {rig.gripper_port}   (EG2 Modbus RTU, profile {p.name}, ", end="")
+        protocol = "EG2-4B1 framed" if isinstance(p, FramedGripperProfile) else "EG2 Modbus RTU"
+        print(f"  gripper port: {rig.gripper_port}   ({protocol}, profile {p.name}, ", end="")
         print(f"slave {config.slave_id}, {p.baudrate} 8N1)")
         print(f"  tactile port: {rig.tactile_port}   (tactile board, 921600 8N1, 160 Hz)")
         for link in links:

@@ -42,19 +42,27 @@ class GmmScorer {
   mutable Eigen::VectorXd lp_; // workspace (K)
 };
 
-/// What the controller's stability check runs: input standardisation, then either the density
-/// log p_stable(z) (the paper's one-class form) or the class-conditional log-likelihood ratio
-/// log p_stable(z) - log p_unstable(z); "stable" when the score is above the threshold.
+/// What the controller's stability check runs: per-feature compression (optional: log1p and/or a
+/// Gaussianising quantile table), input standardisation, an optional learned linear projection
+/// u = P z onto the mixtures' p dimensions, then either the density log p_stable(u) (the paper's
+/// one-class form) or the class-conditional log-likelihood ratio log p_stable(u) - log
+/// p_unstable(u); "stable" when the score is above the threshold.
 class StabilityScorer {
  public:
   enum class Mode { Density, Ratio };
 
+  /// Without a projection the mixtures have dim() dimensions; set_projection() changes that.
   StabilityScorer(Eigen::VectorXd mean, Eigen::VectorXd scale, GmmScorer stable,
                   std::unique_ptr<GmmScorer> unstable, double threshold);
+  /// With a projection P [p, d]: the mixtures have p dimensions, the input d = P's columns.
+  StabilityScorer(Eigen::VectorXd mean, Eigen::VectorXd scale, MatrixXdR projection,
+                  GmmScorer stable, std::unique_ptr<GmmScorer> unstable, double threshold);
 
   /// Builds from the tensors of a stability file: input.mean, input.scale, stable.{weights,
   /// means, precisions_cholesky}, in ratio mode unstable.{...}, and optionally
-  /// input.log1p_scale [d] (see set_compression).
+  /// input.log1p_scale [d] (see set_compression), input.quantile_x / input.quantile_z [d, q] (see
+  /// set_quantiles) and input.projection [p, d]. The last three need agpt.format_version >= 3
+  /// when the metadata gives a version (an older core would ignore them and mis-score).
   static std::shared_ptr<StabilityScorer> from_tensors(const TensorDict& t, const Metadata& meta);
 
   /// Compress heavy-tailed features before the standardisation: x_i <- log1p(max(x_i, 0) / c_i)
@@ -62,10 +70,21 @@ class StabilityScorer {
   /// a Gaussian on the raw values is dominated by the few large readings.
   void set_compression(const Eigen::VectorXd& c);
 
+  /// Gaussianise each feature (after the log1p compression, before the standardisation) by a
+  /// monotone piecewise-linear map through the knots (qx[i, j], qz[i, j]), j = 0..q-1: qx rows
+  /// non-decreasing (ties allowed), qz rows non-decreasing; below qx[i, 0] the value is qz[i, 0],
+  /// from qx[i, q-1] on qz[i, q-1]; inside, the segment [qx[i, j], qx[i, j+1]) with j the last
+  /// knot <= x. Bounded outputs: one far reading cannot dominate a Gaussian.
+  void set_quantiles(const MatrixXdR& qx, const MatrixXdR& qz);
+
   /// Real-time. Higher = more stable. x[dim()] must be finite (not checked here).
   double score(const double* x) const;
 
   int dim() const { return static_cast<int>(mean_.size()); }
+  /// The mixtures' dimension: the projection's rows, or dim() without a projection.
+  int mixture_dim() const { return stable_.dim(); }
+  bool has_projection() const { return proj_.size() > 0; }
+  bool has_quantiles() const { return qx_.size() > 0; }
   Mode mode() const { return unstable_ ? Mode::Ratio : Mode::Density; }
   double threshold() const { return threshold_; }
 
@@ -74,10 +93,13 @@ class StabilityScorer {
   Eigen::VectorXd inv_scale_;
   std::vector<int> compressed_;       // features that get log1p(max(x, 0) / c)
   Eigen::VectorXd inv_compress_;      // 1 / c per feature (0 where not compressed)
+  MatrixXdR qx_, qz_;                 // quantile knots [d, q] (empty: none)
+  MatrixXdR proj_;                    // projection [p, d] (empty: none)
   GmmScorer stable_;
   std::unique_ptr<GmmScorer> unstable_;
   double threshold_;
-  mutable Eigen::VectorXd z_;  // workspace
+  mutable Eigen::VectorXd z_;  // workspace [d]
+  mutable Eigen::VectorXd u_;  // workspace [p] (projection only)
 };
 
 }  // namespace agpt

@@ -13,8 +13,10 @@ namespace agpt {
 
 /// Version 2 added the optional tensors output.skip (initial grasp) and input.log1p_scale
 /// (stability); a version-1 core would load such a file and silently ignore them, so files that
-/// may hold them say 2. This build reads 1 and 2.
-constexpr int kModelFormatVersion = 2;
+/// may hold them say 2. Version 3 added the stability tensors input.projection,
+/// input.quantile_x and input.quantile_z (files without them still say 2). This build reads 1
+/// to 3.
+constexpr int kModelFormatVersion = 3;
 constexpr int kMinModelFormatVersion = 1;
 
 struct ModelFile {
@@ -29,8 +31,11 @@ ModelFile read_safetensors(const std::string& path);
 /// Parses safetensors bytes already in memory (used by read_safetensors and the tests).
 ModelFile parse_safetensors(const std::vector<unsigned char>& bytes, const std::string& name);
 
-/// Checks agpt.kind and agpt.format_version; throws ModelError naming the file and field.
-void check_kind(const ModelFile& f, const std::string& kind);
+/// Checks agpt.kind and agpt.format_version (kMinModelFormatVersion..max_version; the default is
+/// this build's; a smaller one stands in for an older core in the tests); throws ModelError naming
+/// the file and field.
+void check_kind(const ModelFile& f, const std::string& kind,
+                int max_version = kModelFormatVersion);
 
 std::shared_ptr<StabilityScorer> load_stability(const std::string& path);
 std::shared_ptr<Mlp> load_initial_grasp(const std::string& path);
