@@ -679,8 +679,15 @@ def load_train_config(path: Path | None, overrides: Sequence[str]) -> TrainConfi
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    if args_in[:1] == ["stability"]:  # a stability estimator from a table (agpt.learning.table)
+        from agpt.learning.table import main as table_main
+
+        return table_main(args_in[1:])
     p = argparse.ArgumentParser(
-        prog="agpt-train", description="Train, evaluate and export the three models"
+        prog="agpt-train",
+        description="Train, evaluate and export the three models "
+        "(agpt-train stability --help: a stability estimator from a CSV table)",
     )
     p.add_argument(
         "--data", type=Path, required=True, help="dataset directory (tools/make_datasets.py)"
