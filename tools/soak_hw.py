@@ -78,6 +78,7 @@ class Episode:
     injected: dict[str, int] = field(default_factory=dict)
     rss_mib: float = 0.0
     wall_s: float = 0.0
+    load: float = 0.0  # the machine's 1-minute load average at the end (2 cores here)
 
     @property
     def ok(self) -> bool:
@@ -97,7 +98,10 @@ class Soak:
 
         self.args = args
         self.engine = load_engine()
+        from agpt.hardware.link import LinkConfig
+
         self.cfg = ControllerConfig(watchdog_ms=args.watchdog_ms)
+        self.link = LinkConfig() if args.stale_ms is None else LinkConfig(stale_ms=args.stale_ms)
         self.episodes: list[Episode] = []
         self.tracebacks: list[str] = []
         self._previous_hook = threading.excepthook
@@ -121,7 +125,6 @@ class Soak:
         from agpt.control.loop import Controller
         from agpt.control.states import State
         from agpt.hardware.emulated.sim_rig import RigConfig, SimRig
-        from agpt.hardware.link import LinkConfig
 
         args = self.args
         ep = Episode(
@@ -148,7 +151,7 @@ class Soak:
                 rig.tactile_port,
                 rig.arm_port,
                 profile=rig.host_profile,
-                link=LinkConfig(),
+                link=self.link,
                 rate_hz=self.cfg.rate_hz,
             )
             ctrl = Controller(
@@ -291,6 +294,7 @@ class Soak:
                     t_end = 0.0
             gc.collect()
             ep.rss_mib = rss_mib()
+            ep.load = os.getloadavg()[0]
             self.episodes.append(ep)
             if not self.args.quiet:
                 print(
@@ -318,6 +322,12 @@ class Soak:
         overruns = sum(e.overruns for e in eps)
         return {
             "seconds": self.args.seconds,
+            "watchdog_ms": self.cfg.watchdog_ms,
+            "stale_ms": self.link.stale_ms,
+            "load_average": {
+                "mean": sum(e.load for e in eps) / len(eps) if eps else 0.0,
+                "max": max((e.load for e in eps), default=0.0),
+            },
             "episodes": len(eps),
             "ok": all(e.ok for e in eps) and not self.tracebacks and growth <= FLAT_MIB,
             "failed": [asdict(e) for e in eps if not e.ok],
@@ -350,7 +360,9 @@ class Soak:
 
 def format_report(r: dict[str, Any]) -> str:
     lines = [
-        f"soak: {r['episodes']} episodes in {r['seconds']:.0f} s: "
+        f"soak: {r['episodes']} episodes in {r['seconds']:.0f} s "
+        f"(watchdog {r['watchdog_ms']:g} ms, gripper staleness limit {r['stale_ms']:g} ms; "
+        f"load average {r['load_average']['mean']:.1f} mean, {r['load_average']['max']:.1f} max): "
         + ("OK" if r["ok"] else "FAILED"),
     ]
     for fault, results in r["per_fault"].items():
@@ -384,6 +396,11 @@ def main(argv: list[str] | None = None) -> int:
         default=100.0,
         help="tactile watchdog (the emulator shares this 2-core box; the shipped 50 ms is for a "
         "lab PC)",
+    )
+    p.add_argument(
+        "--stale-ms",
+        type=float,
+        help="gripper staleness limit (default: the shipped LinkConfig's, 300 ms)",
     )
     p.add_argument("--json", type=Path, help="write the report here")
     p.add_argument("--quiet", action="store_true", help="no line per episode")
