@@ -331,10 +331,16 @@ def test_grasp_through_the_emulated_eg2_4b(
     assert g.read_state().status is GripperStatus.OPEN
     sent = g.command(0, 1000, 300)
     assert model4b.commands[-1] == sent
-    held = wait_for(lambda: (s := g.read_state()).status == GripperStatus.STOPPED_ON_OBJECT and s)
+    # The opening and force (0x14) and the status (0x41) are two samples, a round trip apart: the
+    # status may say "stopped on the object" one read before the force shows the full threshold.
+    held = wait_for(
+        lambda: (
+            (s := g.read_state()).status == GripperStatus.STOPPED_ON_OBJECT and s.force == 300 and s
+        )
+    )
     # Contact at 400; the fingers squeeze until the spring force reaches the threshold 300: the
     # same state the Modbus driver reads from the same model (test_eg2_emulated).
-    assert (held.force, held.opening) == (300, 385)  # type: ignore[attr-defined]
+    assert held.opening == 385  # type: ignore[attr-defined]
     rs = g.last_run_state
     assert rs is not None and rs.force_setpoint == 300 and rs.force_threshold == 300
     g.command(700, 300, 1000)  # seek away from the object
