@@ -80,6 +80,7 @@ class DatasetConfig:
     max_push_n: float = 3.0
     points_initial_grasp: int = 10
     points_stable: int = 3
+    points_held: int = 4  # lifted holds, disturbances included, labelled from truth
     points_unstable: int = 15
     points_adaptation: int = 14
     store_episodes: bool = True
@@ -98,7 +99,7 @@ ANSWER_TIME_S = 0.35
 def _expert_hold_n(obj: ObjectSpec) -> float:
     """Per-pad squeeze the least careful expert holds with before a disturbance (clamp 1.2)."""
     mg = obj.mass_g / 1000.0 * GRAVITY_M_S2
-    return 1.2 * max(1.5 * mg / (2.0 * obj.friction), 0.3)
+    return 1.2 * max(1.1 * mg / (2.0 * obj.friction), 0.3)
 
 
 def disturbance_amount(
@@ -286,6 +287,9 @@ def build_datasets(
                 a, b = segs["grasp"]
                 picks["initial_grasp"].append(select_points(a, b, cfg.points_initial_grasp))
                 picks["stability"].append(select_points(a, b, cfg.points_stable))
+            if "hold" in segs:
+                a, b = segs["hold"]
+                picks["stability"].append(select_points(a, b, cfg.points_held))
             if "drop" in segs:
                 a, b = segs["drop"]
                 picks["stability"].append(select_points(a, b, cfg.points_unstable))

@@ -124,10 +124,20 @@ BASE_COLUMNS: tuple[Column, ...] = (
 #: Labels known to demonstrators and the dataset builder (defaults = unknown).
 LABEL_COLUMNS: tuple[Column, ...] = (
     _c("label.stable", "int8", "", "1 stable, 0 unstable (to drop), -1 unknown", -1),
-    _c("label.segment", "string", "", "grasp | drop | adapt | '' (see docs/data.md)", ""),
+    _c("label.segment", "string", "", "grasp | drop | hold | adapt | '' (see docs/data.md)", ""),
     _c("label.target_opening", "int16", "0..1000", "opening of the stable hold, -1 unknown", -1),
     _c("label.dtheta", "float32", "0..1000", "expert correction: action - measured opening", NAN),
+    _c(
+        "label.dforce_n",
+        "float32",
+        "N",
+        "expert's grip decision: its force set-point DFORCE_HORIZON_S ahead - the measured grip",
+        NAN,
+    ),
 )
+#: The horizon of ``label.dforce_n``: about a person's grip reaction to a slip (74 ms) plus the
+#: time the grip takes to get there.
+DFORCE_HORIZON_S = 0.25
 
 #: Simulator truth (``SimTruth.as_columns()``): never a policy input.
 SIM_COLUMNS: tuple[Column, ...] = tuple(

@@ -9,9 +9,11 @@ reaction delay -- and that truth never reaches a learned model (it goes to ``sim
 squeezes to the *minimal* stable force F* = margin · |m g + F_ext| / (2 μ) (Coulomb, both pads),
 declares the grasp stable when the felt force has settled there without slip, lifts, and keeps
 F* tracking the load during pulls, presses and pours. What makes it human: a seeded reaction
-delay (100-250 ms), a rate limit on how fast the opening is turned, a per-trial margin, and
-command noise. It controls the *opening* only (the force set-point is a fixed safety limit
-under the object's crush force), because θ is what the paper's policies output.
+delay (100-250 ms), first-order tightening and loosening, a per-trial margin of 1.1-1.4 (people
+keep 10-40 % above the slip ratio; Johansson & Westling 1984), and perception noise. From the
+first contact on it holds on the gripper's *force* channel (0.02 N per unit), pressing with an
+opening target a little inside the measured one: on glass one opening unit is 0.5-0.7 N, so a
+margin of 1.1-1.4 cannot be held by turning the opening.
 
 :class:`CarelessOperator` -- the same hands, but squeezes to a fraction of the force the object
 needs and never reacts: the object slips and drops on the lift or under the disturbance (the
@@ -47,9 +49,10 @@ class OperatorConfig:
     fast_rate_units_s: float = 900.0  # fast close (arm-free pre-shaping)
     contact_rate_units_s: float = 50.0  # slow approach to contact (3.5 mm/s)
     max_rate_units_s: float = 150.0  # how fast a person turns the opening while squeezing
-    # Over the Coulomb minimum. Measured: at 1.25 the position-controlled squeeze of a rigid
-    # object (0.35 N per opening unit) dipped under the limit during the lift and slipped.
-    margin: tuple[float, float] = (1.5, 2.0)
+    # Over the Coulomb minimum, held on the force channel (with the opening, 0.35-0.7 N per
+    # unit on rigid objects, 1.25 dipped under the limit during the lift and slipped).
+    margin: tuple[float, float] = (1.1, 1.4)
+    press_lead_units: float = 15.0  # force channel: opening target this far inside the measured
     force_floor_n: float = 0.3  # never squeeze less than this once in contact
     # Force feedback: tighten fast, loosen slowly (a person approaches the minimum from above;
     # undershooting it is a drop). Both time constants exceed nothing the delay would destabilise.
@@ -154,6 +157,10 @@ class ScriptedExpert:
         self.release = False
         self.target_force_n = 0.0
         self._tremor = 0.0
+        #: The force set-point it sends (device units) and the same in N (continuous).
+        self.force_units = self.force_limit
+        self._force_cmd_n = -1.0
+        self._last_force: int | None = None
 
     # -- what the person perceives -------------------------------------------------------------
     def _perceived(self) -> SimTruth:
@@ -230,19 +237,20 @@ class ScriptedExpert:
             if self.careless and self.target_force_n > 0.0:
                 target = self.target_force_n  # never revised
             self.target_force_n = target
-            err = target - felt
-            # The band is at least 1.5 opening steps wide: on a stiff object one step is
-            # 0.1-0.7 N, and a narrower band would have the person hunting for ever.
-            upper = max((1.0 + c.stable_band) * target, target + 1.5 * self.k_units)
-            if err > 0.0:
-                du = -err / self.k_units * dt / c.tighten_tau_s
-            elif felt > upper:
-                tau = c.loosen_tau_s if self.phase == "squeeze" else c.loosen_hold_tau_s
-                du = -err / self.k_units * dt / tau
+            # The force channel: the set-point follows the wanted force, fast up, slowly down;
+            # the opening target sits inside the fingers so that the motor presses with it.
+            if self._force_cmd_n < 0.0:
+                # From what the fingers press with now: a hand does not let go on contact.
+                self._force_cmd_n = max(felt, state.force_n, 0.0)
+            if target > self._force_cmd_n:
+                tau = c.tighten_tau_s
             else:
-                du = 0.0  # inside the band: a person leaves a good grip alone
-            lim = c.max_rate_units_s * dt
-            self.u = float(np.clip(self.u + float(np.clip(du, -lim, lim)), 0.0, UNITS_MAX))
+                tau = c.loosen_tau_s if self.phase == "squeeze" else c.loosen_hold_tau_s
+            self._force_cmd_n += (target - self._force_cmd_n) * min(1.0, dt / tau)
+            units = math.ceil(self._force_cmd_n / self.max_force_n * UNITS_MAX - 1e-6)
+            self.force_units = int(np.clip(units, 1, self.force_limit))
+            self.u = max(0.0, float(state.opening) - c.press_lead_units)
+            upper = (1.0 + c.stable_band) * target
             if self.phase == "squeeze":
                 at_limit = target >= 0.95 * 0.97 * self.force_limit_n
                 settled = 0.95 * target <= felt <= upper or (at_limit and felt >= 0.9 * target)
@@ -264,9 +272,9 @@ class ScriptedExpert:
                 self.phase = "hold"
         self._frame += 1
         cmd = int(np.clip(round(self.u), 0, UNITS_MAX))
-        if cmd == self._last_sent:
+        if cmd == self._last_sent and self.force_units == self._last_force:
             return None
-        self._last_sent = cmd
+        self._last_sent, self._last_force = cmd, self.force_units
         return cmd
 
 

@@ -22,9 +22,9 @@ import numpy as np
 import pyarrow as pa
 
 from agpt.data.recorder import RowBuffer, sim_row, tick_row
-from agpt.data.schema import Column, make_schema
+from agpt.data.schema import DFORCE_HORIZON_S, Column, make_schema
 from agpt.demo.expert import CarelessOperator, OperatorConfig, ScriptedExpert
-from agpt.hardware.base import GripperCommand
+from agpt.hardware.base import UNITS_MAX, GripperCommand
 from agpt.sim.catalog import MAX_GRIP_WIDTH_MM, ObjectSpec, resolve_objects
 from agpt.sim.disturbances import Disturbance, Pour, Push
 from agpt.sim.world import SimWorld
@@ -131,6 +131,8 @@ def run_trial(
     drop_frame: int | None = None
     lift_frame: int | None = None
     lifted = False
+    hold_frame: int | None = None
+    slip_frame: int | None = None
     dist: Disturbance | None = None
     dist_start = dist_end = float("inf")
     dist_frames: list[int] = []
@@ -154,6 +156,7 @@ def run_trial(
         elif op.phase == "lift" and not world.arm.is_moving():
             op.phase = "hold"
             lifted = True
+            hold_frame = frame_i
             dist = make_disturbance(spec, t + spec.hold_before_s)
             if dist is not None:
                 world.add_disturbance(dist)
@@ -169,9 +172,11 @@ def run_trial(
         u = op.step(t, truth, state)
         sent = u is not None
         if u is not None:
-            last = world.gripper.command(u, op.config.command_speed, op.force_limit)
+            last = world.gripper.command(u, op.config.command_speed, op.force_units)
         if contact_frame is None and (truth.pad_contact[0] or truth.pad_contact[1]):
             contact_frame = frame_i
+        if slip_frame is None and truth.slip_mm > SLIPPED_MM:
+            slip_frame = frame_i
         if drop_frame is None and truth.dropped:
             drop_frame = frame_i
             end_t = min(end_t, t + spec.after_drop_s)
@@ -190,12 +195,20 @@ def run_trial(
     expert = spec.operator == "expert"
     if expert and drop_frame is None and contact_frame is not None and stable_frame is not None:
         segments["grasp"] = (contact_frame, stable_frame)
+        if hold_frame is not None and frame_i - 1 > hold_frame:
+            # Lifted and held, disturbance included: labelled per tick from truth (slipping or
+            # not), so firm grasps under load are stable examples too.
+            segments["hold"] = (hold_frame, frame_i - 1)
         if dist_frames:
             last_adapt = min(frame_i - 1, dist_frames[-1] + round(spec.settle_s / world.frame_dt_s))
             segments["adapt"] = (dist_frames[0], last_adapt)
-    if not expert and drop_frame is not None and contact_frame is not None:
-        segments["drop"] = (contact_frame, drop_frame)
-    table = _label(table, segments)
+    if not expert and contact_frame is not None:
+        # A careless grasp that slid well down the pads is as unstable as one that fell (it may
+        # have come to rest on the table before the drop distance).
+        end = drop_frame if drop_frame is not None else slip_frame
+        if end is not None:
+            segments["drop"] = (contact_frame, end)
+    table = _label(table, segments, world.gripper.max_force_n, world.frame_dt_s)
     final = world.truth()
     info: dict[str, Any] = {
         "object": spec.object,
@@ -218,7 +231,15 @@ def run_trial(
     return TrialResult(spec=spec, table=table, segments=segments, info=info)
 
 
-def _label(table: pa.Table, segments: dict[str, tuple[int, int]]) -> pa.Table:
+#: A careless grasp is unstable once the object slid this far down the pads (truth).
+SLIPPED_MM = 5.0
+#: In a held segment a tick is unstable when the object slides faster than this (truth).
+HOLD_SLIP_MM_S = 1.0
+
+
+def _label(
+    table: pa.Table, segments: dict[str, tuple[int, int]], max_force_n: float, frame_dt_s: float
+) -> pa.Table:
     """Fill the label.* columns from the segments (see docs/data.md)."""
     n = table.num_rows
     seg = np.full(n, "", dtype=object)
@@ -232,13 +253,24 @@ def _label(table: pa.Table, segments: dict[str, tuple[int, int]]) -> pa.Table:
             target[a : b + 1] = opening[b]
         elif name == "drop":
             stable[a : b + 1] = 0
+        elif name == "hold":
+            slip = np.nan_to_num(table.column("sim.slip_velocity_mm_s").to_numpy())
+            stable[a : b + 1] = np.where(slip[a : b + 1] > HOLD_SLIP_MM_S, 0, 1)
     action = table.column("action.opening").to_numpy().astype(np.float32)
     dtheta = action - opening.astype(np.float32)
+    # The grip decision: where the operator's force set-point is DFORCE_HORIZON_S from now,
+    # against the grip measured now (the last ticks look as far ahead as the trial goes).
+    h = max(1, round(DFORCE_HORIZON_S / frame_dt_s))
+    cmd_n = table.column("action.force").to_numpy().astype(np.float64) * max_force_n / UNITS_MAX
+    ahead = np.concatenate([cmd_n[h:], np.full(min(h, n), cmd_n[-1] if n else 0.0)])[:n]
+    measured_n = np.nan_to_num(table.column("observation.force_n").to_numpy().astype(np.float64))
+    dforce = (ahead - measured_n).astype(np.float32)
     cols: dict[str, pa.Array] = {
         "label.segment": pa.array(seg.tolist(), type=pa.string()),
         "label.stable": pa.array(stable),
         "label.target_opening": pa.array(target),
         "label.dtheta": pa.array(dtheta),
+        "label.dforce_n": pa.array(dforce),
     }
     for name, arr in cols.items():
         table = table.set_column(table.schema.get_field_index(name), name, arr)

@@ -159,6 +159,11 @@ class SimGripper(Gripper):
         self._hold_here()
 
     @property
+    def target_gap_mm(self) -> float:
+        """The gap the last applied command asked for (mm)."""
+        return self._target_opening / UNITS_MAX * self.config.stroke_mm
+
+    @property
     def force_limit_n(self) -> float:
         return self._force_limit_n
 

@@ -269,6 +269,8 @@ class _TruthState:
     dropped: bool = False
     drop_t_s: float | None = None
     crushed: bool = False
+    lost_off_table: bool = False  # the present loss of contact began off the table
+    lifted: bool = False  # the grasped object has been off the table
     on_table: bool = True
     unstable_t_s: float | None = None
     normal: F64 = field(default_factory=lambda: np.zeros(2))
@@ -639,8 +641,10 @@ class SimWorld:
             tr.settle += 1
             tr.lost = 0
             if not tr.was_grasped and tr.settle >= tc.grasp_settle_frames:
-                tr.was_grasped = True
+                tr.was_grasped, tr.lifted = True, False
                 tr.ref_pos, tr.ref_mat = rel, rmat
+            if tr.was_grasped and not tr.on_table:
+                tr.lifted = True
         else:
             tr.settle = 0
         if tr.ref_pos is not None and tr.ref_mat is not None:
@@ -654,11 +658,21 @@ class SimWorld:
         tr.prev_rel = rel
         if tr.was_grasped and not (c0 or c1):
             tr.lost += 1
-            if tr.on_table:
+            if tr.lost == 1:
+                tr.lost_off_table = not tr.on_table
+            opened = self.gripper.target_gap_mm > self.object.width_mm
+            if tr.on_table and not tr.lost_off_table and (opened or not tr.lifted):
                 # Put down and let go: a release, not a drop. A new grasp re-arms everything.
                 tr.was_grasped = False
                 tr.ref_pos = tr.ref_mat = None
-            elif tr.lost >= tc.contact_lost_frames and not tr.dropped:
+            elif (
+                not tr.dropped
+                and tr.lifted
+                and (tr.lost >= tc.contact_lost_frames or (tr.lost_off_table and tr.on_table))
+            ):
+                # Contact went without the fingers opening: a drop, also when the object lands
+                # on the table before contact_lost_frames (a short fall from a low lift) or
+                # never left it (the fingers slid up it).
                 tr.dropped, tr.drop_t_s = True, self.t_s
         if tr.was_grasped and tr.slip_mm > tc.drop_slip_mm and not tr.dropped:
             tr.dropped, tr.drop_t_s = True, self.t_s

@@ -26,21 +26,34 @@ def test_expert_holds_through_a_pour() -> None:
     t = r.table
     assert not r.dropped
     assert r.info["final_water_g"] > 95.0
-    assert set(r.segments) == {"grasp", "adapt"}
+    assert set(r.segments) == {"grasp", "hold", "adapt"}
     phases = t.column("phase").to_pylist()
     for p in ("approach", "close", "squeeze", "lift", "hold", "disturb"):
         assert p in phases
-    # It answered the pour: squeezed harder as the water went in (opening turned down).
+    # It answered the pour on the force channel: a firmer set-point as the water went in.
     a, b = r.segments["adapt"]
     stable = r.segments["grasp"][1]
     target = t.column("demo.target_force_n").to_numpy()
     assert target[b] > 1.3 * target[stable]
-    opening = t.column("action.opening").to_numpy()
-    assert opening[b] < opening[a]
-    # ... while staying a light grip: well under the 20 N cap, no crush.
-    force = t.column("sim.normal_force_n.0").to_numpy()
-    assert float(np.nanmax(force[a : b + 1])) < 10.0
+    force_units = t.column("action.force").to_numpy()
+    assert force_units[b] > force_units[a]
+    # ... a human margin (1.1-1.4 over the Coulomb minimum) when the hold was judged stable ...
+    normal = t.column("sim.normal_force_n.0").to_numpy()
+    load = t.column("sim.load_force_n").to_numpy()
+    h0 = r.segments["hold"][0]
+    need = load[h0 : h0 + 16].mean() / (2 * 0.6)  # jam jar: glass, mu 0.6
+    assert 1.0 < normal[h0 : h0 + 16].mean() / need < 1.8
+    # ... and a light grip: well under the 20 N cap, no crush.
+    assert float(np.nanmax(normal[a : b + 1])) < 10.0
     assert not r.info["crushed"]
+    # Labels: the held segment is stable where truth shows no slip; the grip decision label
+    # is the set-point a quarter second ahead against the grip now.
+    lab = t.column("label.stable").to_numpy()
+    hb = r.segments["hold"][1]
+    assert (lab[h0 : hb + 1] >= 0).all() and lab[h0 : hb + 1].mean() > 0.9
+    dforce = t.column("label.dforce_n").to_numpy()
+    assert np.isfinite(dforce).all()
+    assert dforce[a : b + 1].mean() > 0.0  # tightening through the pour
     # The human delay is drawn per trial in 100..250 ms.
     assert 0.1 <= r.info["reaction_delay_s"] <= 0.25
     assert r.segments["grasp"][0] < r.segments["grasp"][1] < a
