@@ -5,9 +5,10 @@
 Work is a module-level function and a list of picklable items; results come back as
 :class:`Done` (in completion order, :meth:`Executor.run`) or as plain values in item order
 (:meth:`Executor.map`). Every item is run exactly once as far as the caller can tell: a worker
-that dies mid-item is replaced and the item re-run (Ray's task retries, or a fresh process pool),
-and the re-run is reported in :attr:`Done.attempts`. An exception raised by the function itself
-is not retried: it reaches the caller (the evaluation turns it into an error row before that).
+that dies mid-item is replaced and the item re-run (resubmitted to Ray, or a fresh process pool),
+at most :data:`MAX_RETRIES` times, and the re-run is reported in :attr:`Done.attempts`. An
+exception raised by the function itself is not retried: it reaches the caller (the evaluation
+turns it into an error row before that).
 
 This is the only module that imports Ray (the ``scale`` extra).
 """
@@ -197,8 +198,9 @@ class RayExecutor(Executor):
         self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
         self.max_retries = max_retries
         self.window = max(1, window) * self.workers
-        self._task: Any = ray.remote(max_retries=max_retries, retry_exceptions=False)(_ray_call)
-        self._tracker_cls: Any = ray.remote(num_cpus=0)(_Attempts)
+        # Ray's own task retries are off: the executor resubmits a run whose worker died, so
+        # that every re-run is counted and reported (Ray cannot tell the caller it retried).
+        self._task: Any = ray.remote(max_retries=0)(_apply)
 
     def describe(self) -> str:
         return f"ray at {self.address} ({self.workers} CPUs)"
@@ -207,15 +209,17 @@ class RayExecutor(Executor):
         self, fn: Callable[[T], R], items: Sequence[T], order: Sequence[int] | None = None
     ) -> Iterator[Done[R]]:
         ray = self._ray
+        died = (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError)
         todo = _order(items, order)
-        todo.reverse()
-        tracker = self._tracker_cls.remote()
+        todo.reverse()  # popped from the end
+        attempts = dict.fromkeys(todo, 0)
         running: dict[Any, int] = {}
 
         def fill() -> None:
             while todo and len(running) < self.window:
                 i = todo.pop()
-                running[self._task.remote(fn, items[i], i, tracker)] = i
+                attempts[i] += 1
+                running[self._task.remote(fn, items[i])] = i
 
         try:
             fill()
@@ -224,19 +228,21 @@ class RayExecutor(Executor):
                 for ref in ready:
                     i = running.pop(ref)
                     try:
-                        attempts, value = ray.get(ref)
+                        value = ray.get(ref)
                     except ray.exceptions.RayTaskError as exc:
                         raise exc.as_instanceof_cause() from None
-                    except (ray.exceptions.WorkerCrashedError, ray.exceptions.NodeDiedError) as e:
-                        raise ExecutorError(
-                            f"item {i}: its Ray worker died {self.max_retries + 1} times: {e}"
-                        ) from e
-                    yield Done(i, value, attempts)
+                    except died as exc:
+                        if attempts[i] > self.max_retries:
+                            raise ExecutorError(
+                                f"item {i}: its Ray worker died {attempts[i]} times: {exc}"
+                            ) from exc
+                        todo.append(i)  # on a fresh worker, next
+                        continue
+                    yield Done(i, value, attempts[i])
                 fill()
         finally:
             for ref in running:
                 ray.cancel(ref, force=True)
-            ray.kill(tracker)
 
     def close(self) -> None:
         if self._owns and self._ray.is_initialized():
@@ -244,22 +250,8 @@ class RayExecutor(Executor):
         self._owns = False
 
 
-class _Attempts:
-    """A Ray actor that counts the starts of each item, so that a re-run is seen and reported."""
-
-    def __init__(self) -> None:
-        self.starts: dict[int, int] = {}
-
-    def start(self, index: int) -> int:
-        self.starts[index] = self.starts.get(index, 0) + 1
-        return self.starts[index]
-
-
-def _ray_call(fn: Callable[[T], R], item: T, index: int, tracker: Any) -> tuple[int, R]:
-    import ray
-
-    attempt = int(ray.get(tracker.start.remote(index)))
-    return attempt, fn(item)
+def _apply(fn: Callable[[T], R], item: T) -> R:
+    return fn(item)
 
 
 def make_executor(

@@ -111,7 +111,7 @@ def test_a_killed_worker_is_replaced_and_its_item_rerun(executor: Executor, tmp_
     by_index = {d.index: d for d in done}
     assert by_index[1].attempts == 2  # reported: the item was started twice
     if executor.name == "ray":
-        assert sum(d.attempts > 1 for d in done) == 1  # Ray re-runs only the killed task
+        assert sum(d.attempts > 1 for d in done) == 1  # only the killed task is re-run
 
 
 def test_a_raising_item_reaches_the_caller(executor: Executor) -> None:
@@ -149,6 +149,72 @@ def test_a_raising_run_is_an_error_row(executor: Executor, tmp_path: Path) -> No
     rows = run_all([good, bad], executor=executor)
     assert [r["key"] for r in rows] == [good.key(), bad.key()]
     assert "error" not in rows[0] and "error" in rows[1]
+
+
+def _my_ray_workers_running_a_task() -> list[int]:
+    """Ray workers started by this test process (its descendants) busy in a task."""
+
+    def parent(pid: int) -> int:
+        try:
+            stat = Path(f"/proc/{pid}/stat").read_text()
+        except OSError:
+            return 0
+        return int(stat.rsplit(")", 1)[1].split()[1])
+
+    found = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            busy = (d / "cmdline").read_bytes().startswith(b"ray::_apply")  # executors._apply
+        except OSError:
+            continue
+        pid = int(d.name)
+        while busy and pid > 1:
+            pid = parent(pid)
+            if pid == os.getpid():
+                found.append(int(d.name))
+                break
+    return found
+
+
+def test_evaluation_runs_survive_a_killed_ray_worker(ray_local: Any) -> None:
+    from agpt.eval.protocol import pour_spec
+    from agpt.sim.catalog import load_builtin_objects
+
+    objs = load_builtin_objects("test")
+    specs = [  # Table I pours of about a second each, long enough to be killed inside
+        pour_spec(objs[name], c, 0, rate_g_s=20.0)
+        for name in ("wine_bottle", "perfume")
+        for c in ("no_adapt", "he_agpt")
+    ]
+    killed: list[int] = []
+    stop = threading.Event()
+
+    def kill_one_busy_worker() -> None:
+        while not stop.is_set() and not killed:
+            busy = _my_ray_workers_running_a_task()
+            if busy:
+                time.sleep(0.3)  # well inside the run, past its start
+                if busy[0] in _my_ray_workers_running_a_task():
+                    os.kill(busy[0], signal.SIGKILL)
+                    killed.append(busy[0])
+            time.sleep(0.05)
+
+    killer = threading.Thread(target=kill_one_busy_worker, daemon=True)
+    killer.start()
+    bar = JobProgress(len(specs), "eval", quiet=True)
+    try:
+        with RayExecutor() as ex:
+            rows = run_all(specs, executor=ex, progress=bar.run_result)
+    finally:
+        stop.set()
+        killer.join(5)
+    assert killed, "no busy Ray worker was found to kill"
+    assert [r["key"] for r in rows] == [s.key() for s in specs]  # none lost, none twice
+    assert all("error" not in r for r in rows), rows
+    assert bar.retried == sum(r.get("attempts", 1) > 1 for r in rows) == 1
+    assert bar.done == len(specs)
 
 
 # -- same seeds, same results ---------------------------------------------------------------------
