@@ -114,6 +114,7 @@ class RunLogWriter:
             "label.segment": [""] * n,
             "label.target_opening": np.full(n, -1, np.int16),
             "label.dtheta": np.full(n, math.nan, np.float32),
+            "label.dforce_n": np.full(n, math.nan, np.float32),
         }
         for name in self.recorder.schema.names:
             if name in data:
