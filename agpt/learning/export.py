@@ -180,15 +180,17 @@ def export_adaptation(
     data_sha: str | None = None,
     metrics: Mapping[str, Any] | None = None,
     placeholder: bool = False,
+    outputs: Sequence[str] = ADAPTATION_OUTPUTS,
 ) -> Path:
-    """Write an :class:`AttentionPolicyNet` as kind ``adaptation``."""
+    """Write an :class:`AttentionPolicyNet` as kind ``adaptation``; ``outputs`` names what it
+    predicts (``dtheta``, the paper's label, or ``dforce_n``; the controller reads it)."""
     c = module.config
     if len(features) != c.d_in:
         raise ValueError(f"{len(features)} feature names for a network with d_in={c.d_in}")
     meta = _base_metadata(
         "adaptation",
         features,
-        ADAPTATION_OUTPUTS,
+        outputs,
         data_sha=data_sha,
         metrics=metrics,
         placeholder=placeholder,
@@ -279,8 +281,8 @@ def export_stability(
                 f"quantile_x/quantile_z must both have shape ({d}, q >= 2), got "
                 f"{qx.shape} and {qz.shape}"
             )
-        if (np.diff(qx, axis=1) < 0).any() or (np.diff(qz, axis=1) < 0).any():
-            raise ValueError("quantile knots must be non-decreasing along each row")
+        if (np.diff(qx, axis=1) < 0).any():
+            raise ValueError("quantile_x knots must be non-decreasing along each row")
         new_tensors["input.quantile_x"] = qx
         new_tensors["input.quantile_z"] = qz
     if new_tensors:

@@ -22,7 +22,9 @@ Two more optional stages, both computed by the core too (model format version 3)
 * ``quantiles=q`` -- Gaussianise every feature through q quantile knots of its training values
   (a monotone piecewise-linear map onto standard-normal quantiles, bounded at the ends:
   ``input.quantile_x`` / ``input.quantile_z``). A mixture on skewed, bimodal or saturating
-  sensor values is shaped by their marginals; a random forest is blind to them.
+  sensor values is shaped by their marginals; a random forest is blind to them. The same
+  tensors carry the ``woe`` compression of model selection: each feature mapped to the binned
+  log-odds of stable on the training rows (:func:`fit_log_odds`).
 * ``projection`` -- a learned linear map of the standardised vector onto p = ``n_projection``
   directions before the mixtures (``input.projection``): ``pca`` (whitened principal
   components), ``pls`` (partial least squares directions on the labels), ``discriminant`` (the
@@ -55,14 +57,16 @@ import numpy.typing as npt
 
 Mode = Literal["density", "ratio", "auto"]
 PROJECTIONS = ("none", "pca", "pls", "discriminant")
-COMPRESSIONS = ("none", "log1p", "quantile")
+COMPRESSIONS = ("none", "log1p", "quantile", "woe")
 
 
 @dataclass(frozen=True)
 class Settings:
     """One point of the model selection: what the estimator's fields would be set to."""
 
-    compress: str = "none"  # none | log1p (the compress_columns) | quantile (every feature)
+    #: none | log1p (the compress_columns) | quantile (every feature Gaussianised) | woe (every
+    #: feature mapped to its binned log-odds of stable on the training rows)
+    compress: str = "none"
     projection: str = "none"
     n_projection: int = 0
     n_components: int = 2
@@ -79,25 +83,28 @@ class Settings:
 
 @dataclass
 class SelectGrid:
-    """The settings model selection tries. Stage 1 crosses compressions and projections with
-    the ``base`` mixture; stage 2 crosses components, reg_covar and covariance types on the best
-    of stage 1; stage 3 tries the projections again with the best mixture."""
+    """The settings model selection tries: every compression x projection with the ``base``
+    mixture, then a coordinate search from the best, one choice at a time (components,
+    reg_covar, covariance type, projection), ``rounds`` times."""
 
-    compressions: tuple[str, ...] = ("none", "log1p", "quantile")
+    compressions: tuple[str, ...] = ("none", "log1p", "quantile", "woe")
     projections: tuple[tuple[str, int], ...] = (
         ("none", 0),
         ("pca", 8),
-        ("pca", 16),
         ("pls", 4),
+        ("pls", 6),
         ("pls", 8),
-        ("pls", 12),
         ("discriminant", 4),
-        ("discriminant", 8),
     )
-    n_components: tuple[int, ...] = (1, 2, 3, 4)
+    n_components: tuple[int, ...] = (1, 2, 4)
     reg_covar: tuple[float, ...] = (0.03, 0.3, 1.0)
     covariance_types: tuple[str, ...] = ("full", "diag")
-    base: Settings = field(default_factory=lambda: Settings(n_components=2, reg_covar=0.3))
+    base: Settings = field(
+        default_factory=lambda: Settings(
+            projection="pls", n_projection=8, n_components=2, reg_covar=0.3
+        )
+    )
+    rounds: int = 2
     #: Above this many features the unprojected mixtures are not tried (full covariances in
     #: d = 72 cost most of the selection's time and did not beat the projections).
     max_unprojected_dim: int = 40
@@ -145,6 +152,11 @@ class StabilityEstimator:
     select_folds: int = 5
     select_seconds: float = 60.0  # stop trying new settings after this long (the best so far wins)
     select_quantiles: int = 50  # knots when selection tries compress=quantile
+    #: What selection maximises: "pooled" = one ROC AUC over all out-of-fold scores, or
+    #: "mean_fold" = the mean of the folds' AUCs (blind to score offsets between folds).
+    select_metric: str = "pooled"
+    woe_bins: int = 6  # compress=woe: bins (quantile knots) per feature
+    woe_prior: float = 2.0  # compress=woe: pseudo-count added to each class in each bin
     select_grid: SelectGrid = field(default_factory=SelectGrid)
 
     # Fitted state.
@@ -269,6 +281,9 @@ class StabilityEstimator:
             q = self.quantiles if self.quantiles > 0 else self.select_quantiles
             self.quantile_x_, self.quantile_z_ = fit_quantiles(X, q)
             X = apply_quantiles(X, self.quantile_x_, self.quantile_z_)
+        elif st.compress == "woe":
+            self.quantile_x_, self.quantile_z_ = fit_log_odds(X, y, self.woe_bins, self.woe_prior)
+            X = apply_quantiles(X, self.quantile_x_, self.quantile_z_)
         self.mean_ = X.mean(axis=0)
         std = X.std(axis=0)
         # A constant feature (a dead taxel) gets scale 1 instead of a division by zero.
@@ -370,6 +385,14 @@ class StabilityEstimator:
                     scores["ratio"][te] = ll_s - self._gmm(ztr[ytr == 0], st).score_samples(zte)
             aucs: dict[str, float] = {}
             for m, sc in scores.items():
+                if self.select_metric == "mean_fold":
+                    per = [
+                        float(roc_auc_score(y[te], sc[te]))
+                        for _, te in folds
+                        if np.isfinite(sc[te]).all() and len(np.unique(y[te])) == 2
+                    ]
+                    aucs[m] = float(np.mean(per)) if per else float("nan")
+                    continue
                 ok = np.isfinite(sc)
                 aucs[m] = (
                     float(roc_auc_score(y[ok], sc[ok]))
@@ -381,22 +404,34 @@ class StabilityEstimator:
                 if np.isfinite(a) and (best is None or a > best[0]):
                     best = (a, st, m)
 
+        # Compression x projection with the base mixture, then a coordinate search: one choice
+        # at a time from the best settings so far (components, reg_covar, covariance type,
+        # then the projection again), ``rounds`` times; settings scored once are not rescored.
+        joint: list[dict[str, Any]] = [
+            {"compress": c, "projection": kind, "n_projection": k}
+            for c in compressions
+            for kind, k in projections
+        ]
+        mixture_axes: list[list[dict[str, Any]]] = [
+            [{"n_components": k} for k in grid.n_components],
+            [{"reg_covar": r} for r in grid.reg_covar],
+            [{"covariance_type": c} for c in grid.covariance_types],
+        ]
+        proj_axis: list[dict[str, Any]] = [
+            {"projection": kind, "n_projection": k} for kind, k in projections
+        ]
         base = grid.base
-        for c in compressions:
-            for kind, k in projections:
-                evaluate(replace(base, compress=c, projection=kind, n_projection=k))
+        for change in joint:
+            evaluate(replace(base, **change))
+        for r in range(grid.rounds):
+            for axis in [*mixture_axes, proj_axis] if r == 0 else [proj_axis, *mixture_axes]:
+                current = best[1] if best is not None else base
+                for change in axis:
+                    evaluate(replace(current, **change))
         if best is None:
             raise ValueError(
                 "model selection: no setting could be scored (too few samples of a class per fold)"
             )
-        b = best[1]
-        for k in grid.n_components:
-            for reg in grid.reg_covar:
-                for cov in grid.covariance_types:
-                    evaluate(replace(b, n_components=k, reg_covar=reg, covariance_type=cov))
-        b = best[1]
-        for kind, k in projections:
-            evaluate(replace(b, projection=kind, n_projection=k))
         auc, chosen, mode = best
         at_chosen = next(t["cv_auc"] for t in tried if t["settings"] == chosen)
         self.settings_ = chosen
@@ -610,6 +645,33 @@ def fit_quantiles(X: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray]:
                 if j - start > 1:
                     qz[i, start:j] = z[start:j].mean()
                 start = j
+    return np.ascontiguousarray(qx), np.ascontiguousarray(qz)
+
+
+def fit_log_odds(
+    X: np.ndarray, y: np.ndarray, bins: int, prior: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Knots (qx, qz) [d, bins] that map each feature to its log-odds of stable: qx = the
+    quantile knots of :func:`fit_quantiles`, qz[i, j] = log((stable + prior) / (unstable +
+    prior)) over the training rows nearest to knot j (tied knots pool their rows). The weight
+    of evidence of credit scoring: a supervised, per-feature, piecewise-linear map (the core's
+    quantile map with other knot values)."""
+    if prior <= 0:
+        raise ValueError(f"woe_prior={prior}: must be positive")
+    qx, _ = fit_quantiles(X, bins)
+    qz = np.zeros_like(qx)
+    stable = y == 1
+    for i in range(X.shape[1]):
+        kx = qx[i]
+        seg = np.searchsorted((kx[1:] + kx[:-1]) / 2, X[:, i])  # the nearest knot
+        a = np.bincount(seg[stable], minlength=bins).astype(np.float64)
+        b = np.bincount(seg[~stable], minlength=bins).astype(np.float64)
+        start = 0
+        for j in range(1, bins + 1):  # tied knots: every member gets the pooled counts
+            if j == bins or kx[j] != kx[start]:
+                a[start:j], b[start:j] = a[start:j].sum(), b[start:j].sum()
+                start = j
+        qz[i] = np.log((a + prior) / (b + prior))
     return np.ascontiguousarray(qx), np.ascontiguousarray(qz)
 
 

@@ -239,13 +239,16 @@ def svm_method() -> Method:
     return fit
 
 
-def shipped_settings(n_features: int, seed: int = 0) -> dict[str, Any]:
-    """The estimator a table gets: model selection on, every feature a log1p candidate."""
+def shipped_settings(
+    n_features: int, seed: int = 0, pressure_columns: Sequence[int] = ()
+) -> dict[str, Any]:
+    """The estimator a table gets: model selection on (compression none, quantile or woe;
+    log1p too when ``pressure_columns`` name heavy-tailed pressures), k-means++ seeding."""
     return {
         "mode": "auto",
         "select": True,
         "init_params": "k-means++",
-        "compress_columns": tuple(range(n_features)),
+        "compress_columns": tuple(pressure_columns),
         "random_state": seed,
     }
 
@@ -260,8 +263,11 @@ def write_report(
     title: str,
     command: str,
     extra_md: Sequence[str] = (),
+    stem: str = "report",
+    extra_json: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """report.md, report.json, roc.png, per_object.png in ``out``; evals[0] is the estimator."""
+    """{stem}.md, {stem}.json, {stem}_roc.png, {stem}_per_object.png in ``out``; evals[0] is
+    the estimator, ``shipped`` the one fitted on every row."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -287,6 +293,7 @@ def write_report(
             if shipped.threshold_choice_
             else None,
         },
+        **(extra_json or {}),
     }
     fig, ax = plt.subplots(figsize=(6, 5), layout="constrained")
     for e in evals:
@@ -303,7 +310,7 @@ def write_report(
         ylabel="true positive rate",
     )
     ax.legend(fontsize=8)
-    fig.savefig(out / "roc.png", dpi=100)
+    fig.savefig(out / f"{stem}_roc.png", dpi=100)
     plt.close(fig)
 
     groups_sorted = sorted(summ[first.name]["per_group_auc"])
@@ -315,9 +322,9 @@ def write_report(
     ax.set_xticks(np.arange(len(groups_sorted)) + 0.4 - width / 2, groups_sorted, rotation=90)
     ax.set(title="ROC AUC per held-out object", ylim=(0, 1))
     ax.legend(fontsize=8)
-    fig.savefig(out / "per_object.png", dpi=100)
+    fig.savefig(out / f"{stem}_per_object.png", dpi=100)
     plt.close(fig)
-    (out / "report.json").write_text(json.dumps(rep, indent=2, default=_json_default))
+    (out / f"{stem}.json").write_text(json.dumps(rep, indent=2, default=_json_default))
 
     def fmt(x: Any) -> str:
         return "–" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.3f}"
@@ -351,7 +358,7 @@ def write_report(
         "threshold (the estimator's: chosen on its training folds; the forest's: probability "
         "0.5; the SVM's: its decision boundary).",
         "",
-        "![ROC](roc.png)",
+        f"![ROC]({stem}_roc.png)",
         "",
         "## Threshold",
         "",
@@ -386,11 +393,11 @@ def write_report(
             for o in groups_sorted
         ),
         "",
-        "![per object](per_object.png)",
+        f"![per object]({stem}_per_object.png)",
         "",
         *extra_md,
     ]
-    (out / "report.md").write_text("\n".join(md) + "\n")
+    (out / f"{stem}.md").write_text("\n".join(md) + "\n")
     return rep
 
 

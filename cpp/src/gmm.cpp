@@ -259,10 +259,9 @@ void StabilityScorer::set_quantiles(const MatrixXdR& qx, const MatrixXdR& qz) {
   }
   for (Eigen::Index i = 0; i < qx.rows(); ++i) {
     for (Eigen::Index j = 1; j < qx.cols(); ++j) {
-      if (qx(i, j) < qx(i, j - 1) || qz(i, j) < qz(i, j - 1)) {
+      if (qx(i, j) < qx(i, j - 1)) {
         throw ModelError("stability scorer: quantile knots of feature " + std::to_string(i) +
-                         " are not non-decreasing (input.quantile_" +
-                         (qx(i, j) < qx(i, j - 1) ? "x" : "z") + "[" + std::to_string(i) + ", " +
+                         " are not non-decreasing (input.quantile_x[" + std::to_string(i) + ", " +
                          std::to_string(j) + "])");
       }
     }

@@ -275,3 +275,28 @@ def test_the_shipped_stability_model_scores_as_its_tensors_say(models_dir: Path)
     if core.mode == "ratio":
         ref = ref - gmm("unstable").score_samples(z)
     assert_rel_close(core.score_batch(x), ref, 1e-9)
+
+
+def test_log_odds_compression_scores_the_same_in_core(tmp_path: Path) -> None:
+    """compress=woe: per-feature binned log-odds (knot values not monotone), through the
+    core's quantile map."""
+    from agpt.learning.stability import SelectGrid, Settings
+
+    X, y, groups = _data(9)
+    X[:60, 2] = 300.0  # tied knots pool their rows
+    one = SelectGrid(
+        compressions=("woe",),
+        projections=(("pls", 3),),
+        n_components=(2,),
+        reg_covar=(0.1,),
+        covariance_types=("diag",),
+        base=Settings(projection="pls", n_projection=3, n_components=2, reg_covar=0.1),
+    )
+    est = StabilityEstimator(mode="ratio", select=True, select_folds=3, select_grid=one).fit(
+        X, y, groups=groups
+    )
+    assert est.settings_ is not None and est.settings_.compress == "woe"
+    assert est.quantile_z_ is not None and (np.diff(est.quantile_z_, axis=1) < 0).any()
+    core = load_stability(est.save(tmp_path / "s.safetensors"))
+    far = np.vstack([X, X[:5] * 50.0, X[:5] * -2.0])
+    assert_rel_close(core.score_batch(np.ascontiguousarray(far)), est.score(far), 1e-9)

@@ -118,7 +118,7 @@ def test_command_writes_model_and_report(tmp_path: Path, capsys: pytest.CaptureF
     args += ["--group-column", "object", "--features", "^s_", "--out", str(out)]
     args += ["--report", str(rep), "--folds", "3", "--no-select"]
     assert main(args) == 0
-    for name in ("report.md", "report.json", "roc.png", "per_object.png"):
+    for name in ("report.md", "report.json", "report_roc.png", "report_per_object.png"):
         assert (rep / name).is_file(), name
     md = (rep / "report.md").read_text()
     for section in ("## ROC AUC, leave-objects-out", "## Threshold", "ROC AUC per held-out"):

@@ -70,9 +70,10 @@ class StabilityScorer {
   /// a Gaussian on the raw values is dominated by the few large readings.
   void set_compression(const Eigen::VectorXd& c);
 
-  /// Gaussianise each feature (after the log1p compression, before the standardisation) by a
-  /// monotone piecewise-linear map through the knots (qx[i, j], qz[i, j]), j = 0..q-1: qx rows
-  /// non-decreasing (ties allowed), qz rows non-decreasing; below qx[i, 0] the value is qz[i, 0],
+  /// Map each feature (after the log1p compression, before the standardisation) by a
+  /// piecewise-linear map through the knots (qx[i, j], qz[i, j]), j = 0..q-1: qx rows
+  /// non-decreasing (ties allowed), qz free (monotone for a Gaussianising map, not for a
+  /// per-feature log-odds map); below qx[i, 0] the value is qz[i, 0],
   /// from qx[i, q-1] on qz[i, q-1]; inside, the segment [qx[i, j], qx[i, j+1]) with j the last
   /// knot <= x. Bounded outputs: one far reading cannot dominate a Gaussian.
   void set_quantiles(const MatrixXdR& qx, const MatrixXdR& qz);
