@@ -27,13 +27,17 @@ host -> arm
         stop where you are.
 
 The host side (:class:`ArmLink`) reads on a thread of its own and keeps the newest pose, so
-``read_pose()`` and ``is_moving()`` never block the control loop; ``move_to()`` writes one line.
-A port that fails raises :class:`~agpt.hardware.errors.DeviceDisconnected` from ``read_pose()``;
-a pose older than ``stale_ms`` raises :class:`~agpt.hardware.link.StaleState`.
+``read_pose()`` and ``is_moving()`` never block the control loop; ``move_to()`` queues one line,
+which the same thread writes (a write that times out is tried again; five in a row, or any other
+port error, and the link is gone). A port that fails raises
+:class:`~agpt.hardware.errors.DeviceDisconnected` from ``read_pose()`` and ``is_moving()`` -- the
+controller's next tick faults -- never from ``move_to()``; a pose older than ``stale_ms`` raises
+:class:`~agpt.hardware.link.StaleState`.
 """
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import threading
 import time
@@ -84,7 +88,9 @@ class ArmLink(ArmPose):
         self._ack = 0
         self._moving = False
         self._seq = 0
-        self._write_lock = threading.Lock()
+        self._outbox: collections.deque[str] = collections.deque()
+        self.write_timeouts = 0  # writes that timed out and were tried again
+        self._timeouts_in_a_row = 0
         self._got = threading.Condition()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -135,8 +141,7 @@ class ArmLink(ArmPose):
 
     def disconnect(self) -> None:
         if self._thread is not None and self.error is None:
-            with contextlib.suppress(HardwareError):
-                self._send("S")  # leave the arm where it is
+            self._send("S")  # leave the arm where it is (written before the thread ends)
         self._stop.set()
         thread, self._thread = self._thread, None
         if thread is not None:
@@ -189,39 +194,56 @@ class ArmLink(ArmPose):
     # -- I/O --
 
     def _send(self, line: str) -> None:
-        ser = self._serial
-        if ser is None:
-            raise HardwareError(f"arm link {self.port_name}: not connected")
-        try:
-            with self._write_lock:
+        """Queue ``line`` for the link's thread (never blocks, never raises)."""
+        self._outbox.append(line)
+
+    def _flush_outbox(self, ser: Any) -> bool:
+        """Write the queued lines; False when the port is gone (``self.error`` set)."""
+        import serial
+
+        while self._outbox:
+            line = self._outbox[0]
+            try:
                 ser.write((line + "\n").encode("ascii"))
-        except Exception as exc:  # termios.error, OSError, SerialException
-            err = DeviceDisconnected(
-                f"arm link {self.port_name} failed ({type(exc).__name__}: {exc})",
-                self.port_name,
-                "arm",
-            )
-            self.error = err
-            raise err from exc
+            except serial.SerialTimeoutException as exc:
+                self.write_timeouts += 1
+                self._timeouts_in_a_row += 1
+                if self._timeouts_in_a_row < 5:
+                    return True  # the arm controller is slow to read: again next time
+                self._fail(exc)
+                return False
+            except Exception as exc:  # termios.error, OSError, SerialException
+                self._fail(exc)
+                return False
+            self._timeouts_in_a_row = 0
+            self._outbox.popleft()
+        return True
+
+    def _fail(self, exc: BaseException) -> None:
+        self.error = DeviceDisconnected(
+            f"arm link {self.port_name} failed ({type(exc).__name__}: {exc})",
+            self.port_name,
+            "arm",
+        )
+        with self._got:
+            self._got.notify_all()
 
     def _run(self) -> None:
         ser = self._serial
         buf = bytearray()
         errors = 0
-        while not self._stop.is_set():
+        while True:
+            if not self._flush_outbox(ser):
+                return
+            if self._stop.is_set():
+                return
             try:
                 waiting = int(getattr(ser, "in_waiting", 0))
                 data = ser.read(min(max(waiting, 1), 4096))
             except Exception as exc:
                 errors += 1
                 if errors >= 3:
-                    self.error = DeviceDisconnected(
-                        f"arm link {self.port_name} failed ({type(exc).__name__}: {exc})",
-                        self.port_name,
-                        "arm",
-                    )
-                    with self._got:
-                        self._got.notify_all()
+                    self._fail(exc)
                     return
                 self._stop.wait(0.02)
                 continue

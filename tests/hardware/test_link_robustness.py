@@ -11,11 +11,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from hw_fixtures import OK_CONFIG
 
-from agpt.hardware.base import Gripper, GripperCommand, GripperState
+from agpt.hardware.arm_link import ArmLink
+from agpt.hardware.base import ArmPose, Gripper, GripperCommand, GripperState, Pose
 from agpt.hardware.eg2 import EG2Config, EG2Gripper
+from agpt.hardware.emulated.arm_server import ArmLinkServer
 from agpt.hardware.emulated.faults import FaultInjector
 from agpt.hardware.emulated.modbus_slave import EG2ModbusSlave
 from agpt.hardware.emulated.model import KinematicGripper, SyntheticTactile
@@ -265,3 +268,50 @@ def test_hardware_table_of_the_config_file(tmp_path: Path) -> None:
     f.write_text("[hardware]\nstale_ms = 'x'\n")
     with pytest.raises(ValueError, match="wrong type"):
         load_link_config(f)
+
+
+# -------------------------------------------------------------------------------------------------
+# The arm link
+# -------------------------------------------------------------------------------------------------
+
+
+class StillArm(ArmPose):
+    """An arm that jumps to each target (enough to check the protocol)."""
+
+    def __init__(self) -> None:
+        self.pose = Pose(t_s=0.0, position_m=np.array([0.1, 0.0, 0.2]))
+        self.moves: list[tuple[Pose, float]] = []
+
+    def read_pose(self) -> Pose:
+        return self.pose
+
+    def move_to(self, target: Pose, speed_m_s: float) -> None:
+        self.moves.append((target, speed_m_s))
+        self.pose = Pose(t_s=0.0, position_m=target.position_m.copy())
+
+    def is_moving(self) -> bool:
+        return False
+
+
+def test_arm_link_moves_the_arm_and_a_vanished_link_faults() -> None:
+    arm = StillArm()
+    server = ArmLinkServer(arm, lambda: Pose(t_s=0.0, position_m=np.array([0.1, 0.0, 0.2])))
+    server.start()
+    link = ArmLink(server.path)
+    try:
+        link.connect()
+        lift = link.grasp_pose((0.0, 0.0, 50.0))
+        assert lift.position_m[2] == pytest.approx(0.25)
+        link.move_to(lift, 0.1)
+        assert poll(lambda: not link.is_moving())  # acknowledged and arrived
+        assert [(m.position_m[2], v) for m, v in arm.moves] == [(pytest.approx(0.25), 0.1)]
+        assert link.read_pose().position_m[2] == pytest.approx(0.25)
+        server.close()  # the arm controller goes away
+        assert poll(lambda: link.error is not None)
+        with pytest.raises(DeviceDisconnected) as err:
+            link.read_pose()
+        assert err.value.device == "arm"
+        link.move_to(lift, 0.1)  # queued, never raised out of the control tick
+    finally:
+        link.disconnect()
+        server.close()
