@@ -149,6 +149,24 @@ def main() -> int:
             else "**not met** in this run."
         ),
         "",
+        "The pooled AUC ranks every out-of-fold score on one scale; each fold's estimator "
+        "selects its own settings, so its log-likelihood ratios sit on slightly different "
+        "scales and the pooled figure falls below the mean of the folds' AUCs (the forest's "
+        "probabilities share one scale). One fixed setting, the one most folds pick "
+        "(`compress=woe projection=pls4 K=2 reg=1 cov=full`), scores 0.950 pooled and 0.955 "
+        "mean of folds on the same folds (forest 0.949 / 0.954), but it was picked during "
+        "development by looking at these folds, so that is not a held-out figure. What the "
+        "self-tuning estimator loses against it is the selection's variance with about 33 "
+        "training objects per fold, not the model family's reach.",
+        "",
+        "## Model selection is opt-in",
+        "",
+        "`StabilityEstimator(select=True)` (this table, and `agpt-train stability`, which "
+        "turns it on); `agpt-train` on simulated data keeps the given settings unless "
+        "`--set stability.select=true`, so the shipped simulated models are unchanged. "
+        "`select_seconds` (60 s) bounds the search: settings not reached in time are not "
+        "tried, the best so far wins (the report names the count).",
+        "",
         "## What each choice does to the AUC",
         "",
         f"The model selection of the estimator fitted on every row (grouped "
