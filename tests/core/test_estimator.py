@@ -300,3 +300,23 @@ def test_log_odds_compression_scores_the_same_in_core(tmp_path: Path) -> None:
     core = load_stability(est.save(tmp_path / "s.safetensors"))
     far = np.vstack([X, X[:5] * 50.0, X[:5] * -2.0])
     assert_rel_close(core.score_batch(np.ascontiguousarray(far)), est.score(far), 1e-9)
+
+
+def test_a_projected_model_runs_in_the_tick_engine(tmp_path: Path, models_dir: Path) -> None:
+    """The controller's one call per tick is the same with a format-3 stability model."""
+    from agpt.core import TickEngine, load_adaptation, load_initial_grasp
+
+    X, y, groups = _data(40)
+    est = StabilityEstimator(mode="ratio", projection="pls", n_projection=6, quantiles=16).fit(
+        X, y, groups=groups
+    )
+    engine = TickEngine(
+        load_stability(est.save(tmp_path / "s.safetensors")),
+        load_adaptation(models_dir / "adaptation.safetensors"),
+        load_initial_grasp(models_dir / "initial_grasp.safetensors"),
+    )
+    s, p, g, out = engine.buffers()
+    for row, ref in zip(X[:10], est.score(X[:10]), strict=True):
+        s[:] = row
+        engine.tick(s, p, g, out)
+        assert_rel_close(out[:2], np.array([ref, ref - est.threshold]), 1e-9)
