@@ -249,15 +249,18 @@ def test_bad_projection_setting_is_refused() -> None:
 
 
 def test_the_shipped_stability_model_scores_as_its_tensors_say(models_dir: Path) -> None:
-    """The shipped file (format 2, no projection) is scored as before: log1p, standardise,
-    mixtures, computed here from its tensors with scikit-learn arithmetic."""
+    """The shipped file is scored as its tensors say, whichever stages it carries (log1p,
+    knot map, projection): computed here with numpy and scikit-learn arithmetic."""
     from safetensors.numpy import load_file
     from sklearn.mixture import GaussianMixture
+
+    from agpt.learning.stability import apply_quantiles
 
     path = models_dir / "stability.safetensors"
     t = load_file(str(path))
     core = load_stability(path)
-    assert "input.projection" not in t and core.native.mixture_dim == core.dim
+    staged = any(k in t for k in ("input.projection", "input.quantile_x"))
+    assert core.metadata["agpt.format_version"] == ("3" if staged else "2")
 
     def gmm(prefix: str) -> GaussianMixture:
         g = GaussianMixture(n_components=len(t[f"{prefix}.weights"]), covariance_type="full")
@@ -270,7 +273,12 @@ def test_the_shipped_stability_model_scores_as_its_tensors_say(models_dir: Path)
     c = t.get("input.log1p_scale", np.zeros(core.dim))
     xc = x.copy()
     xc[:, c > 0] = np.log1p(np.maximum(x[:, c > 0], 0.0) / c[c > 0])
+    if "input.quantile_x" in t:
+        xc = apply_quantiles(xc, t["input.quantile_x"], t["input.quantile_z"])
     z = (xc - t["input.mean"]) / t["input.scale"]
+    if "input.projection" in t:
+        z = z @ t["input.projection"].T
+    assert core.native.mixture_dim == z.shape[1]
     ref = gmm("stable").score_samples(z)
     if core.mode == "ratio":
         ref = ref - gmm("unstable").score_samples(z)
