@@ -374,7 +374,8 @@ def write_report(
         "",
         "Pooled: one ROC over all out-of-fold scores. Accuracy: each fold's model at its own "
         "threshold (the estimator's: chosen on its training folds; the forest's: probability "
-        "0.5; the SVM's: its decision boundary).",
+        "0.5"
+        + ("; the SVM's: its decision boundary)." if any("SVM" in e.name for e in evals) else ")."),
         "",
         f"![ROC]({stem}_roc.png)",
         "",
