@@ -134,6 +134,7 @@ def main() -> int:
     shipped_e = evals[0].summary(y, g)
     forest = evals[3].summary(y, g)
     sel = shipped.selection_
+    base = shipped.select_grid.base
     total_s = time.perf_counter() - t_all
 
     extra = [
@@ -162,8 +163,8 @@ def main() -> int:
         "The pooled AUC ranks every out-of-fold score on one scale; each fold's estimator "
         "selects its own settings, so its log-likelihood ratios sit on slightly different "
         "scales and the pooled figure falls below the mean of the folds' AUCs (the forest's "
-        "probabilities share one scale). One fixed setting, the one most folds pick "
-        "(`compress=woe projection=pls4 K=2 reg=1 cov=full`), scores 0.950 pooled and 0.955 "
+        "probabilities share one scale). One fixed setting "
+        "(`compress=woe projection=pls4 K=2 reg=1 cov=full`) scores 0.950 pooled and 0.955 "
         "mean of folds on the same folds (forest 0.949 / 0.954), also picked by looking at "
         "these folds. What a self-tuning estimator loses against a fixed setting is the "
         "selection's variance with about 33 training objects per fold.",
@@ -172,7 +173,7 @@ def main() -> int:
         "",
         "`StabilityEstimator(select=True)` (this table, and `agpt-train stability`, which "
         "turns it on); `agpt-train` on simulated data keeps the given settings unless "
-        "`--set stability.select=true`, so the shipped simulated models are unchanged. "
+        "`--set stability.select=true`: its defaults are unchanged. "
         "`select_seconds` (60 s) bounds the search: settings not reached in time are not "
         "tried, the best so far wins (the report names the count).",
         "",
@@ -182,7 +183,8 @@ def main() -> int:
         f"{sel['folds']}-fold cross-validation over the objects, {len(sel['tried'])} settings, "
         f"{sel['seconds']:.0f} s): the best cross-validated ROC AUC reached with each value "
         "(ratio mode unless said), over the settings tried. The search crosses every "
-        "compression with every projection at the base mixture (K = 2, reg_covar 0.3, full), "
+        "compression with every projection at the base mixture "
+        f"(K = {base.n_components}, reg_covar {base.reg_covar:g}, {base.covariance_type}), "
         "then changes one choice at a time from the best so far (components, reg_covar, "
         "covariance type, projection; two rounds), so a value is only seen next to the "
         "choices that were best when it was tried.",
