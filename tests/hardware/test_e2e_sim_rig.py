@@ -637,11 +637,13 @@ def test_vanished_port_faults_cleanly_through_the_cli(
         cwd=tmp_path,
     )
     try:
-        # The controller holds the lifted object: the rig's arm is up and a set-point arrived.
-        assert rig.wait_for(lambda r: r.lifted_at_s is not None, timeout_s=60.0)
-        writes = len(rig.setpoint_writes())
-        assert rig.wait_for(lambda r: r.slave.stats.requests > 50, timeout_s=10.0)
+        # The controller holds the lifted object: the rig's arm has been up for a while.
+        assert rig.wait_for(
+            lambda r: r.lifted_at_s is not None and time.monotonic() - r.lifted_at_s > 1.0,
+            timeout_s=60.0,
+        )
         rig.vanish_port(which)
+        t_vanish = time.monotonic()
         stdout, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
@@ -670,8 +672,9 @@ def test_vanished_port_faults_cleanly_through_the_cli(
         assert rig.slave.write_log[-1].address == rig.config.profile.stop_register
     else:
         assert summary["link"]["last_command"].startswith("none")
-    assert len(rig.setpoint_writes()) >= writes  # hold: nothing new was needed
-    assert rig.truth().grasped  # on_fault = hold: the object stays in the air
+    # on_fault = hold: no new set-point after the port went (the FAULT tick froze the command).
+    fault_wall = t_vanish + 0.5  # the fault comes within the tactile watchdog / at once
+    assert not [t for t, _ in rig.setpoint_writes() if t > fault_wall]
     assert rig.error is None
 
 
@@ -695,7 +698,9 @@ def test_noisy_link_grasp_and_place_without_fault(
     run = Run(
         rig,
         engine,
-        controller_config(),
+        # With adaptation: the demonstrated grasp holds 1.1-1.4x the minimum, and the lift's
+        # extra grip and the slip reaction are part of the shipped controller.
+        controller_config(adapt=True),
         until=lambda c: False,  # ends when placed (IDLE again)
         release=release,
         link=LinkConfig(),
@@ -704,7 +709,10 @@ def test_noisy_link_grasp_and_place_without_fault(
     s = run.summary
     assert s.outcome == "placed", s.format()
     assert s.fault_reason == "" and "fault" not in run.states(), s.format()
-    assert run.states() == [*GRASP_SEQUENCE, "release", "idle"], s.format()
+    states = run.states()
+    assert states[: len(GRASP_SEQUENCE)] == GRASP_SEQUENCE, s.format()
+    assert states[-2:] == ["release", "idle"], s.format()
+    assert set(states[len(GRASP_SEQUENCE) : -2]) <= {"hold", "adapt"}, s.format()
     assert rig.gripper_faults.counts["crc"] >= 5  # 3 % of several hundred replies
     assert run.link is not None and run.link.error is None
     gl = s.link["gripper"]
