@@ -29,6 +29,17 @@ if TYPE_CHECKING:
     from agpt.control.viz import LiveView
 
 
+#: The simulator run places the object at this time unless told otherwise (the whole cycle).
+SIM_RELEASE_AT_S = 11.0
+
+
+def _release_at(args: argparse.Namespace) -> float | None:
+    """When the simulated run places the object: the option, its default, or never (0)."""
+    if args.release_at is None:
+        return SIM_RELEASE_AT_S
+    return args.release_at or None
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="agpt-controller",
@@ -40,8 +51,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--models", type=Path, default=MODELS_DIR, help="directory of the model files")
     p.add_argument("--config", type=Path, help="TOML file with a [controller] table")
     p.add_argument("--no-adapt", action="store_true", help="hold only: no adaptation (baseline)")
-    p.add_argument("--duration", type=float, default=12.0, help="episode length in seconds")
-    p.add_argument("--release-at", type=float, help="request the place at this time (s)")
+    # The defaults show the whole cycle on the simulator: the wine bottle is filled (4.4 s at
+    # 25 g/s) and placed: approach, initial grasp, lift, hold, adapt, hold, release, "placed".
+    p.add_argument("--duration", type=float, default=16.0, help="episode length in seconds")
+    p.add_argument(
+        "--release-at",
+        type=float,
+        help=f"request the place at this time (s; simulator default {SIM_RELEASE_AT_S:g} s, "
+        "hardware: hold to the end; 0 = hold to the end)",
+    )
     p.add_argument("--out", type=Path, default=Path("runs"), help="directory for the log and PNG")
     p.add_argument("--no-png", action="store_true", help="do not write the PNG summary")
     p.add_argument("--viz", action="store_true", help="live view with rerun (the viz extra)")
@@ -128,7 +146,7 @@ def _finish(
 
 
 def _run_sim(args: argparse.Namespace, cfg: ControllerConfig, engine: object) -> int:
-    from agpt.control.episode import SimEpisode, make_sim, squeeze_limit_mm
+    from agpt.control.episode import SimEpisode, make_sim
     from agpt.control.loop import Controller
     from agpt.core import TickEngine
     from agpt.sim.disturbances import Pour, Push
@@ -142,7 +160,12 @@ def _run_sim(args: argparse.Namespace, cfg: ControllerConfig, engine: object) ->
             Push("pull", start_s=1.0, duration_s=3.0, force_n=args.pull, profile="ramp", rise_s=1.0)
         )
     episode = SimEpisode(
-        args.object, args.objects, list(disturbances), args.seed, args.duration, args.release_at
+        args.object,
+        args.objects,
+        list(disturbances),
+        args.seed,
+        args.duration,
+        _release_at(args),
     )
     world, backend = make_sim(episode)
     ctrl = Controller(
@@ -150,7 +173,6 @@ def _run_sim(args: argparse.Namespace, cfg: ControllerConfig, engine: object) ->
         engine,
         cfg,
         object_width_mm=world.object.width_mm,
-        max_squeeze_mm=squeeze_limit_mm(world.object, world.physics.skin_stiffness_n_per_mm),
         max_ticks=int(args.duration * cfg.rate_hz) + 16,
     )
     _install_sigint(ctrl)
@@ -163,7 +185,7 @@ def _run_sim(args: argparse.Namespace, cfg: ControllerConfig, engine: object) ->
     with RunLogWriter(ctrl, args.out / name, object_name=args.object, seed=args.seed) as writer:
         summary = ctrl.run(
             args.duration,
-            release_at_s=args.release_at,
+            release_at_s=_release_at(args),
             stop=lambda c: getattr(c, "_interrupted", False),
         )
     if viz is not None:
@@ -244,9 +266,7 @@ def _run_hw(args: argparse.Namespace, cfg: ControllerConfig, engine: object) -> 
             try:
                 summary = ctrl.run(
                     args.duration,
-                    release_at_s=None
-                    if args.release_at is None
-                    else backend.now_s() + args.release_at,
+                    release_at_s=None if not args.release_at else backend.now_s() + args.release_at,
                     stop=stop,
                 )
             finally:

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 FaultAction = Literal["hold", "open"]
+GripMode = Literal["force", "opening"]
 
 
 class ConfigError(ValueError):
@@ -36,7 +37,7 @@ class ControllerConfig:
     # A fast touch of a thin wall overshoots: the fingers' momentum and the debounce ticks load
     # the pads before contact is confirmed, and the jump to force_cap at INITIAL_GRASP adds a
     # squeeze transient on top (tea can, 1.15 N crush force: 20 of 20 seeds crushed at
-    # close_speed 1000). So for an object with a crush limit (the task gives its squeeze limit),
+    # close_speed 1000). So when the object's width is known,
     # the last contact_zone_mm before its width and everything after the first touch move at no
     # more than contact_speed. Not slower by default: the shipped initial grasp generator asks for
     # about the contact opening, so the grip of light objects comes from the touch itself; a
@@ -64,6 +65,38 @@ class ControllerConfig:
     # Loosening stays free.
     adapt_force_ratio_max: float = _f(
         3.0, 1.0, 1000.0, "ADAPT closes no further once the grip force is this x its value at entry"
+    )
+    # Grip on the force channel (agpt.control.grip, docs/controller.md "Grip"). "opening": the
+    # paper's law, theta' = theta + dtheta in HOLD and ADAPT with the force limit at force_cap.
+    grip_mode: GripMode = _f("force", doc="force: grip-force law in HOLD/ADAPT; opening: paper")  # noqa: RUF009
+    grip_min_n: float = _f(0.2, 0.0, 100.0, "the hold never presses less than this")
+    grip_max_n: float = _f(20.0, 0.0, 1000.0, "... nor more than this")
+    load_shift_min_mm: float = _f(0.05, 1e-4, 10.0, "load shift below this is noise (ratio)")
+    slip_boost: float = _f(0.25, 0.0, 10.0, "grip/load ratio and floor rise per slip")
+    lift_boost: float = _f(0.25, 0.0, 10.0, "the lift adds this fraction to the initial grasp")
+    # The dforce_n policy trained on the shipped demonstrations predicts no better than zero
+    # (docs/training/report.md) and, followed upwards, ratcheted the grip into a crush; the law's
+    # own rise (adapt_gain) drives ADAPT unless this is set.
+    policy_in_adapt: bool = _f(False, doc="ADAPT follows a dforce_n policy's grip upwards")
+    adapt_gain: float = _f(1.0, 0.0, 100.0, "ADAPT, still unstable: level rises this x per s")
+    trend_window_s: float = _f(4.0, 0.1, 60.0, "two slips this close give the load's trend")
+    # Gross slip on the pads reads as taxel changes far above the noise (measured on the
+    # mouthwash: 99.9 % of still ticks under 61 counts, the median slipping tick 98).
+    slip_ds_counts: float = _f(70.0, 1.0, 1e6, "force mode: a taxel change above this = slip")
+    slip_blank_s: float = _f(0.1, 0.0, 10.0, "... not within this of the grip's own step")
+    relax_rate: float = _f(0.02, 0.0, 10.0, "stable: the hold level eases by this fraction/s")
+    relax_after_s: float = _f(1.0, 0.0, 60.0, "... after being stable this long")
+    relax_floor: float = _f(0.75, 0.0, 1.0, "... to no less than this x the first hold's force")
+    grip_rise_n_s: float = _f(2.0, 0.01, 1000.0, "the grip force rises no faster than this")
+    grip_fall_n_s: float = _f(1.0, 0.01, 1000.0, "... and falls no faster than this")
+    knee_start_n: float = _f(0.3, 0.0, 100.0, "compliance is measured from this force up")
+    knee_step_n: float = _f(0.15, 0.01, 10.0, "compliance measured over force steps of this")
+    knee_ratio: float = _f(2.0, 1.0, 100.0, "a step this x as compliant as the first = knee")
+    knee_steps: int = _f(1, 1, 100, "... this many steps in a row")
+    knee_min_units: float = _f(2.0, 0.0, 1000.0, "... and at least this opening travel")
+    press_lead_units: float = _f(15.0, 1.0, 1000.0, "force mode: opening target this far inside")
+    open_tolerance_units: float = _f(
+        20.0, 0.0, 1000.0, "release: open within this of the pre-grasp opening = let go"
     )
     # Safety.
     force_cap: int = _f(1000, 1, 1000, "grip force limit sent with every command (device units)")
@@ -137,6 +170,8 @@ def parse_config(raw: dict[str, Any], source: str = "<dict>") -> ControllerConfi
             value = float(value)
         elif key == "on_fault" and value not in ("hold", "open"):
             raise ConfigError(f"{where}: expected 'hold' or 'open', got {value!r}")
+        elif key == "grip_mode" and value not in ("force", "opening"):
+            raise ConfigError(f"{where}: expected 'force' or 'opening', got {value!r}")
         if lo is not None and hi is not None and not lo <= value <= hi:
             raise ConfigError(f"{where}: {value} outside the allowed range {lo}..{hi}")
         values[key] = value

@@ -23,7 +23,6 @@ from agpt.core import (
 from agpt.layout import ADAPTATION_FEATURES, INITIAL_GRASP_FEATURES, STABILITY_FEATURES
 
 if TYPE_CHECKING:
-    from agpt.sim.catalog import ObjectSpec
     from agpt.sim.disturbances import Disturbance
     from agpt.sim.world import SimWorld
 
@@ -84,21 +83,6 @@ def make_sim(episode: SimEpisode) -> tuple[SimWorld, SimBackend]:
     return world, SimBackend(world, episode.disturbances)
 
 
-#: Share of the crush squeeze the floor allows: the fingers already press a little when contact is
-#: detected (the closing force) and the position servo overshoots under load.
-CRUSH_MARGIN = 0.7
-
-
-def squeeze_limit_mm(obj: ObjectSpec, skin_stiffness_n_per_mm: float = 10.0) -> float | None:
-    """How far past contact the fingers may close: ``CRUSH_MARGIN`` of the squeeze at which the
-    force reaches the object's ``crush_force_n`` (wall and skin springs in series); None when the
-    object has no limit."""
-    if obj.crush_force_n is None:
-        return None
-    across = 1.0 / (1.0 / obj.wall_stiffness_n_per_mm + 1.0 / skin_stiffness_n_per_mm)
-    return CRUSH_MARGIN * obj.crush_force_n / across
-
-
 def run_sim_episode(
     episode: SimEpisode,
     cfg: ControllerConfig | None = None,
@@ -110,7 +94,6 @@ def run_sim_episode(
         engine or load_engine(),
         cfg or ControllerConfig(),
         object_width_mm=world.object.width_mm,
-        max_squeeze_mm=squeeze_limit_mm(world.object, world.physics.skin_stiffness_n_per_mm),
         max_ticks=int(episode.duration_s * (cfg or ControllerConfig()).rate_hz) + 16,
     )
     summary = ctrl.run(episode.duration_s, release_at_s=episode.release_at_s)

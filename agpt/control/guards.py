@@ -70,7 +70,13 @@ def disturbance_over(i: TickInputs, c: ControllerConfig) -> bool:
 
 
 def released(i: TickInputs, c: ControllerConfig) -> bool:
-    return i.release_opened and i.ticks_in_state >= 2 and not i.gripper_moving and not i.arm_moving
+    return (
+        i.release_opened
+        and i.fingers_open
+        and i.ticks_in_state >= 2
+        and not i.gripper_moving
+        and not i.arm_moving
+    )
 
 
 def fault_cleared(i: TickInputs, c: ControllerConfig) -> bool:

@@ -6,8 +6,9 @@ One tick (DESIGN §2):
 2. build the features into preallocated buffers (:class:`agpt.features.FeaturePipeline`);
 3. **one** call into the core: stability score, policy step, initial grasp (:class:`TickEngine`);
 4. update the guard inputs; the state machine fires at most one transition;
-5. the state's control law moves the set-point (ADAPT: theta' = theta + dtheta from the policy);
-   the safety layer clamps it;
+5. the state's control law moves the set-point (grip_mode "force": the grip-force law of
+   :mod:`agpt.control.grip` from the lift on; "opening", the paper's: in ADAPT
+   theta' = theta + dtheta from the policy); the safety layer clamps it;
 6. send the command when it changed (and arm targets when they changed);
 7. record the tick -- with the command actually sent.
 
@@ -28,10 +29,11 @@ import numpy as np
 
 from agpt.control.config import ControllerConfig
 from agpt.control.fsm import GraspMachine, TransitionRecord
+from agpt.control.grip import GripLaw
 from agpt.control.runlog import TIMING_STAGES, TickLog
 from agpt.control.safety import CLAMP_FLOOR, CLAMP_FORCE, SafetyLayer
 from agpt.control.states import STATE_CODES, State
-from agpt.core import TickEngine
+from agpt.core import ModelError, TickEngine
 from agpt.data.schema import CRUSH_AT_DROP_S
 from agpt.features import FeaturePipeline
 from agpt.hardware.base import N_TAXELS, TAXEL_COLS, TAXEL_ROWS, UNITS_MAX, GripperStatus, Pose
@@ -120,7 +122,6 @@ class Controller:
         cfg: ControllerConfig | None = None,
         *,
         object_width_mm: float | None = None,
-        max_squeeze_mm: float | None = None,
         max_ticks: int = 160 * 120,
         calibration_ticks: int = 16,
     ) -> None:
@@ -133,12 +134,28 @@ class Controller:
         self.out = np.zeros(TickEngine.OUT_SIZE)
         gripper = backend.gripper
         self.fsm.stroke_mm = float(gripper.stroke_mm)
-        # The object has a crush limit: touch it gently (ControllerConfig.contact_speed).
-        self._gentle_touch = max_squeeze_mm is not None
-        if max_squeeze_mm is not None:
-            # The object's own limit (e.g. its crush force over its wall stiffness), never more
-            # than the configured one.
-            self.fsm.max_squeeze_mm = min(self.cfg.max_squeeze_mm, max_squeeze_mm)
+        # Only the object's width is known (a camera gives it): every object is touched the same
+        # way (ControllerConfig.contact_speed) and its crush limit is sensed (GripLaw's knee).
+        self._gentle_touch = object_width_mm is not None
+        self.grip = GripLaw(self.cfg, float(getattr(gripper, "max_force_n", 20.0)))
+        # Without adaptation the hold keeps the initial grasp's opening (the paper's "without").
+        self._force_mode = self.cfg.grip_mode == "force" and self.cfg.adapt
+        self._vib_force_n = 0.0  # the grip set-point the slip-vibration blanking last saw
+        self._vib_blank = 0
+        # A policy trained on the expert's grip decisions (label.dforce_n) steers the level in
+        # ADAPT; one trained on the paper's dtheta only drives the "opening" law.
+        self._policy_force = (engine.policy.outputs or []) == ["dforce_n"]
+        own_adapt = type(self).adapt_target is not Controller.adapt_target  # e.g. a baseline
+        if (
+            self._policy_force
+            and self.cfg.adapt
+            and self.cfg.grip_mode == "opening"
+            and not own_adapt
+        ):
+            raise ModelError(
+                f"{engine.policy.path}: the policy predicts dforce_n (grip decisions, for "
+                "grip_mode='force'); the opening law needs a policy on dtheta"
+            )
         if object_width_mm is not None:
             pre = (object_width_mm + self.cfg.pregrasp_margin_mm) * UNITS_MAX / gripper.stroke_mm
             self.fsm.pregrasp_opening = min(float(UNITS_MAX), pre)
@@ -271,9 +288,13 @@ class Controller:
         i.touched = max(p0, p1) > cfg.contact_counts
         in_hold = fsm.state in _HOLDING
         i.lost_run = i.lost_run + 1 if in_hold and max(p0, p1) < cfg.lost_counts else 0
-        if cfg.grounded_cue:  # opt-in: nothing else reads the carried-load cue
-            self._update_load_cue(p0, p1, arm_moving)
+        # The carried-load cue: the grip law's load estimate (and, opt-in, the grounded guard).
+        self._update_load_cue(p0, p1, arm_moving)
         margin = self.stability_margin()
+        np.abs(self.features.delta_taxels, out=self._abs_ds)
+        max_ds = float(self._abs_ds.max())
+        if self._force_mode and fsm.state in _HOLDING:
+            margin = self._slip_vibration(margin, max_ds)
         i.margin = margin
         if margin < 0.0:
             i.unstable_run += 1
@@ -281,10 +302,10 @@ class Controller:
         else:
             i.stable_run += 1
             i.unstable_run = 0
-        np.abs(self.features.delta_taxels, out=self._abs_ds)
-        i.quiet_run = i.quiet_run + 1 if self._abs_ds.max() < cfg.quiet_ds_counts else 0
+        i.quiet_run = i.quiet_run + 1 if max_ds < cfg.quiet_ds_counts else 0
         i.grasp_opening = float(out[3])
         i.gripper_moving = gs is not None and gs.status in _MOVING
+        i.fingers_open = fsm.measured_opening >= fsm.pregrasp_opening - cfg.open_tolerance_units
         i.arm_moving = arm_moving
         i.fault_reason = fault
         # A start waits for the unloaded calibration frames.
@@ -299,6 +320,8 @@ class Controller:
         if fsm.state is State.HOLD and not self._held_once:
             self._held_once = True
             be.on_hold()
+        if self._force_mode:
+            self._grip_update(before, margin)
         t4 = clock()
 
         # 5. control law and safety
@@ -312,6 +335,11 @@ class Controller:
         ):
             # Final approach: touch the object slowly (see ControllerConfig.contact_speed).
             sp.speed = cfg.contact_speed
+        elif self._force_mode and self.grip.active and (st in _CARRYING or st is State.LIFT):
+            # Press with the grip law's force: the opening target sits a little inside the
+            # measured one so that the position servo saturates at the force limit.
+            sp.opening = max(fsm.opening_floor, fsm.measured_opening - cfg.press_lead_units)
+            sp.force = self.grip.force_units()
         elif st is State.ADAPT and sp.adapting:
             # The paper's theta' = theta + dtheta: the policy gives the command's offset from the
             # measured opening (as the demonstrations label it); the safety layer rate-limits it.
@@ -322,7 +350,9 @@ class Controller:
             and i.ticks_in_state >= 2
             and not arm_moving
         ):
-            sp.opening, sp.speed = fsm.pregrasp_opening, cfg.grasp_speed
+            # Open with the full force limit: a light hold's set-point could stall the fingers
+            # (until now the grip kept its force while the arm placed the object).
+            sp.opening, sp.speed, sp.force = fsm.pregrasp_opening, cfg.grasp_speed, cfg.force_cap
             i.release_opened = True
         cmd = self.safety.clamp(sp, st, fsm.opening_floor)
         if st is State.ADAPT and margin < 0.0 and cmd.clamped & (CLAMP_FLOOR | CLAMP_FORCE):
@@ -372,6 +402,50 @@ class Controller:
             self.adapt_force_hits += 1
             return sp.opening
         return target
+
+    def _slip_vibration(self, margin: float, max_ds: float) -> float:
+        """Real-time. Gross slip shakes the skin (stick-slip above the frame rate shows as taxel
+        changes far above the noise): a tick with a taxel change above ``slip_ds_counts`` counts
+        as unstable, whatever the estimator says, except within ``slip_blank_s`` of the grip's
+        own step (a firmer press changes the taxels too)."""
+        cfg, grip = self.cfg, self.grip
+        if abs(grip.force_n - self._vib_force_n) > 0.05 * max(self._vib_force_n, 0.1):
+            self._vib_force_n = grip.force_n
+            self._vib_blank = cfg.ticks(cfg.slip_blank_s)
+        if self._vib_blank > 0:
+            self._vib_blank -= 1
+            return margin
+        if max_ds > cfg.slip_ds_counts:
+            return min(margin, -1.0)
+        return margin
+
+    def _grip_update(self, before: State, margin: float) -> None:
+        """Real-time. Feed the grip law from contact to release; start it at the first hold,
+        tell it of slips (entering ADAPT, or a new unstable run while adapting)."""
+        st, grip, i = self.fsm.state, self.grip, self.fsm.inputs
+        if st is State.APPROACH and before is not State.APPROACH:
+            grip.reset()
+            return
+        if st is State.LIFT and not grip.active:
+            grip.start(self._grip_force_n)  # the initial grasp's force carries the lift
+        if st in _CARRYING and not grip.coupled:
+            grip.couple(self._grip_force_n, i.load_shift_mm)  # lifted: the load is on the pads
+        new_run = i.unstable_run == self.cfg.unstable_ticks
+        if (st is State.ADAPT and before is not State.ADAPT) or (
+            new_run and (st is State.LIFT or st is State.ADAPT)
+        ):
+            grip.slip(self._grip_force_n, i.load_shift_mm, i.t_s)
+        if st is State.ADAPT and self._policy_force and self.cfg.policy_in_adapt:
+            grip.follow(self._grip_force_n + float(self.out[2]))
+        if st is State.ADAPT and margin < 0.0:
+            grip.tighten()
+        if st is State.INITIAL_GRASP or st is State.LIFT or st in _CARRYING:
+            relax = st is State.HOLD and margin >= 0.0
+            grip.update(self.fsm.measured_opening, self._grip_force_n, i.load_shift_mm, relax=relax)
+        if st is State.INITIAL_GRASP and grip.knee_found:
+            # Position control to the generator's opening: the knee caps its force limit.
+            cap = grip.force_units_at(grip.cap_n)
+            self.fsm.setpoint.force = min(self.fsm.setpoint.force, cap)
 
     def _update_load_cue(self, p0: float, p1: float, arm_moving: bool) -> None:
         """Real-time. Is the object carried? The mean pad pressure centroid (down the rows),

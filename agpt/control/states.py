@@ -56,6 +56,9 @@ class TickInputs:
     gripper_moving: bool = False
     arm_moving: bool = False
     release_opened: bool = False  # the release has sent its open command
+    #: The measured opening is back near the pre-grasp opening (the fingers let go): a status
+    #: that has not caught up with the open command yet (a slow link) cannot end the release.
+    fingers_open: bool = False
     fault_reason: str = ""  # non-empty = a fault is present (watchdog, device, bad frame)
     start_requested: bool = False
     release_requested: bool = False

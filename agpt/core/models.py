@@ -53,6 +53,12 @@ class _Model:
         return None if value is None else [str(v) for v in value]
 
     @property
+    def outputs(self) -> list[str] | None:
+        """Output names in order, as the model file lists them."""
+        value = self._json("agpt.outputs")
+        return None if value is None else [str(v) for v in value]
+
+    @property
     def metrics(self) -> dict[str, Any]:
         value = self._json("agpt.metrics")
         return dict(value) if isinstance(value, dict) else {}

@@ -3,8 +3,8 @@
 * **held** -- the heaviest true mass (object + water) while the controller holds the object
   (LIFT/HOLD/ADAPT, or the expert's lift/hold), both pads touch it, it is off the table (the
   pads carry it, not the table), it has not dropped and has
-  not been crushed (a pad's normal force above the object's ``crush_force_n`` latches
-  ``crushed``: a dented pill box is not "held"). ``held_any_g`` ignores crushing. A crush
+  not been crushed (a thin wall squeezed past its limit load, the object's ``crush_force_n``,
+  latches ``crushed``: a dented pill box is not "held"). ``held_any_g`` ignores crushing. A crush
   flagged less than ``CRUSH_AT_DROP_S`` before a drop is the slip-out transient (the pads snap
   in as the object leaves) and is not counted (``crush_at_drop`` records it).
 * **grip force relative to the minimum** -- the minimum per-pad normal force that carries the
@@ -15,7 +15,13 @@
   window counts every tick the object is gripped and not dropped, crushed or not.
 * **slip** -- the object's displacement relative to the fingers (truth), from the disturbance
   onset to the end of the run (at most the 15 mm drop threshold when it dropped).
-* **reaction time** -- from the disturbance onset to the first change of the opening command.
+* **reaction time** -- from the disturbance onset to the first tightening command: the opening
+  command turned down, or the force set-point raised by ``REACTION_FORCE_RISE`` (on the force
+  channel only the latter: the opening command there just follows the fingers).
+* **initial grasp** -- the grip over the first 0.5 s of the first hold over the minimum that
+  holds the object then, and whether it slipped (> 1 mm) or fell by then.
+* **excess force** -- mean (grip − minimum) over the window, N; **recovery** -- a run that
+  entered ADAPT was held in HOLD again afterwards.
 """
 
 from __future__ import annotations
@@ -110,14 +116,27 @@ def _first_t(s: Series, mask: np.ndarray) -> float | None:
     return float(s.t_s[idx[0]]) if idx.size else None
 
 
+#: A force set-point counts as tightened once it is this much above its value at the onset (and
+#: at least one device unit): a force-channel grip changes its set-point every tick by a little.
+REACTION_FORCE_RISE = 0.05
+
+
 def reaction_s(s: Series, onset_s: float, end_s: float) -> float | None:
-    """Onset to the first command change at or after it (None: no change before ``end_s``)."""
+    """Onset to the first tightening command at or after it: the opening command turned down,
+    or the force set-point raised by ``REACTION_FORCE_RISE`` (None: none before ``end_s``)."""
     after = np.flatnonzero(s.t_s >= onset_s)
     if not after.size:
         return None
     k0 = int(after[0])
-    before = s.command[k0 - 1] if k0 > 0 else s.command[k0]
-    changed = np.flatnonzero((s.command[k0:] != before) & (s.t_s[k0:] <= end_s))
+    kb = k0 - 1 if k0 > 0 else k0
+    # On the force channel the opening command only follows the fingers: judge the force.
+    tighter = np.zeros(s.t_s.size - k0, dtype=bool)
+    if not (s.force_channel and s.command_force is not None):
+        tighter = s.command[k0:] < s.command[kb]
+    if s.command_force is not None:
+        f0 = s.command_force[kb]
+        tighter |= s.command_force[k0:] >= max(f0 * (1.0 + REACTION_FORCE_RISE), f0 + 1.0)
+    changed = np.flatnonzero(tighter & (s.t_s[k0:] <= end_s))
     if not changed.size:
         return None
     return float(s.t_s[k0 + int(changed[0])] - onset_s)
@@ -163,7 +182,46 @@ def _common(s: Series) -> dict[str, Any]:
         "crush_t_s": _r(float(s.t_s[k_crush]) if k_crush is not None else None, 3),
         "crush_at_drop": bool(s.crushed.any()) and k_crush is None,
         "t_hold_s": _r(s.t_hold_s, 3),
+        **adapt_recovery(s),
     }
+
+
+def adapt_recovery(s: Series) -> dict[str, bool]:
+    """Did the run enter ADAPT, and did it come back to HOLD (a held, not adapting tick after
+    its last adapting one) before the run ended?"""
+    k = np.flatnonzero(s.adapting)
+    if not k.size:
+        return {"entered_adapt": False, "recovered": False}
+    after = (s.holding & ~s.adapting & ~dropped_mask(s))[k[-1] + 1 :]
+    return {"entered_adapt": True, "recovered": bool(after.any())}
+
+
+#: The initial grasp is judged over this long from the first hold (before any disturbance).
+INITIAL_WINDOW_S = 0.5
+#: Slip at the lift: the object moved this far in the fingers by the first hold.
+LIFT_SLIP_MM = 1.0
+
+
+def initial_grasp(s: Series, friction: float) -> dict[str, Any]:
+    """The initial grasp as the first hold shows it: grip over the minimum that holds the
+    object as it is then (empty, before the pour), and whether it slipped or fell at the lift."""
+    if s.t_hold_s is None:
+        return {"initial_force_ratio": None, "lift_slipped": True}
+    w = (s.t_s >= s.t_hold_s) & (s.t_s < s.t_hold_s + INITIAL_WINDOW_S) & gripped_mask(s)
+    ratio, _, _, _ = force_ratios(s, w, friction)
+    k = int(np.searchsorted(s.t_s, s.t_hold_s))
+    slipped = bool(s.slip_mm[: k + 1].max(initial=0.0) > LIFT_SLIP_MM) or bool(
+        dropped_mask(s)[: k + 1].any()
+    )
+    return {"initial_force_ratio": _r(ratio, 3), "lift_slipped": slipped}
+
+
+def excess_force_n(s: Series, mask: np.ndarray, friction: float) -> float | None:
+    """Mean grip force above the minimum needed (load / 2 mu) over ``mask``, N."""
+    if not mask.any():
+        return None
+    need = s.load_n[mask] / (2.0 * friction)
+    return float((s.normal_n[mask] - need).mean())
 
 
 def pour_metrics(s: Series, spec: RunSpec) -> dict[str, Any]:
@@ -174,13 +232,16 @@ def pour_metrics(s: Series, spec: RunSpec) -> dict[str, Any]:
     out["full"] = full
     if s.t_hold_s is None:
         out.update(mean_force_ratio=None, peak_force_ratio=None, mean_force_n=None)
-        out.update(peak_force_n=None, reaction_s=None, water_at_drop_g=None)
+        out.update(peak_force_n=None, reaction_s=None, water_at_drop_g=None, excess_force_n=None)
+        out.update(initial_force_ratio=None, lift_slipped=True)
         return out
     onset = s.t_hold_s + spec.window_s[0]
     window = (s.t_s >= onset) & gripped_mask(s)
     mean_r, peak_r, mean_n, peak_n = force_ratios(s, window, obj.friction)
     drop_idx = np.flatnonzero(dropped_mask(s))
+    out.update(initial_grasp(s, obj.friction))
     out.update(
+        excess_force_n=_r(excess_force_n(s, window, obj.friction), 3),
         mean_force_ratio=_r(mean_r, 3),
         peak_force_ratio=_r(peak_r, 3),
         mean_force_n=_r(mean_n, 3),
@@ -198,7 +259,7 @@ def suite_metrics(s: Series, spec: RunSpec) -> dict[str, Any]:
     if s.t_hold_s is None:
         out["dropped_before_onset"] = False
         out.update(slip_mm=None, mean_force_ratio=None, peak_force_ratio=None)
-        out.update(mean_force_n=None, peak_force_n=None, reaction_s=None)
+        out.update(mean_force_n=None, peak_force_n=None, reaction_s=None, excess_force_n=None)
         return out
     onset = s.t_hold_s + spec.window_s[0]
     end = s.t_hold_s + spec.window_s[1]
@@ -215,6 +276,7 @@ def suite_metrics(s: Series, spec: RunSpec) -> dict[str, Any]:
     window = (s.t_s >= onset) & (s.t_s < end) & gripped_mask(s)
     mean_r, peak_r, mean_n, peak_n = force_ratios(s, window, spec.obj.friction)
     out.update(
+        excess_force_n=_r(excess_force_n(s, window, spec.obj.friction), 3),
         slip_mm=round(max(0.0, slip), 3),
         mean_force_ratio=_r(mean_r, 3),
         peak_force_ratio=_r(peak_r, 3),

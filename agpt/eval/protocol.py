@@ -6,7 +6,10 @@ Every run builds its own world and engine (so it can run in a worker process) an
 
 * ``no_adapt``   -- the agpt controller with ``ControllerConfig(adapt=False)``: initial grasp by
   the generator, then hold only (the paper's "without");
-* ``he_agpt``    -- the agpt controller as shipped (generator, GMM stability, attention policy);
+* ``he_agpt``    -- the agpt controller as shipped (generator, GMM stability, the grip-force
+  law of :mod:`agpt.control.grip` on the force channel);
+* ``he_agpt_paper`` -- the same models with the paper's literal law: theta' = theta + dtheta from
+  the attention policy in ADAPT, the force limit at its cap (``grip_mode="opening"``);
 * ``slip_servo`` -- :class:`agpt.eval.slip_servo.SlipServoController`, the rule-based baseline;
 * ``expert``     -- :class:`agpt.demo.expert.ScriptedExpert`, the skilled operator who sees the
   simulator truth (true mass, applied force, slip) through a human reaction delay: the upper
@@ -39,10 +42,11 @@ from agpt.sim.disturbances import Disturbance, Pour
 F64 = npt.NDArray[np.float64]
 BOOL = npt.NDArray[np.bool_]
 
-CONTROLLERS: tuple[str, ...] = ("no_adapt", "he_agpt", "slip_servo", "expert")
+CONTROLLERS: tuple[str, ...] = ("no_adapt", "he_agpt", "he_agpt_paper", "slip_servo", "expert")
 LABELS: dict[str, str] = {
     "no_adapt": "no adaptation",
     "he_agpt": "he-AGPT",
+    "he_agpt_paper": "he-AGPT (paper's law)",
     "slip_servo": "slip servo (Romano 2011)",
     "expert": "scripted expert (truth)",
 }
@@ -112,6 +116,10 @@ class Series:
     crushed: BOOL
     slip_mm: F64
     t_hold_s: float | None  # first hold after the lift (disturbances are timed from here)
+    #: The force set-point in force this tick (device units); None where not recorded.
+    command_force: F64 | None = None
+    #: The grip is held on the force channel (the opening command only follows the fingers).
+    force_channel: bool = False
 
     def downsample(self, every: int) -> dict[str, list[float]]:
         """Plot-sized lists (every n-th tick)."""
@@ -198,20 +206,37 @@ def _stopper(spec: RunSpec, on_table: BOOL) -> Callable[[Any], bool]:
     return stop
 
 
+#: The paper-literal controller's model files, beside the shipped ones: a one-class density and a
+#: policy on the paper's dtheta label (agpt-train --set stability.mode=density
+#: --set adaptation.target=dtheta; README "Reproducing the shipped models").
+PAPER_MODELS_SUBDIR = "paper"
+
+
+def _engine_for(spec: RunSpec) -> Any:
+    from agpt.control.episode import load_engine
+    from agpt.core import MODELS_DIR
+
+    root = Path(spec.models_dir) if spec.models_dir else Path(MODELS_DIR)
+    if spec.controller == "he_agpt_paper":
+        return load_engine(root / PAPER_MODELS_SUBDIR)
+    return load_engine(root)
+
+
 def _run_controller(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
     from agpt.control.backend import SimBackend
-    from agpt.control.episode import load_engine, squeeze_limit_mm
     from agpt.control.loop import Controller
     from agpt.eval.slip_servo import SlipServoController
     from agpt.sim.world import SimWorld
 
     world = SimWorld(spec.obj, seed=spec.seed, approach_mm=APPROACH_MM)
     backend = SimBackend(world, spec.disturbances)
-    engine = load_engine(Path(spec.models_dir)) if spec.models_dir else load_engine()
-    cfg = ControllerConfig(adapt=spec.controller != "no_adapt")
+    engine = _engine_for(spec)
+    cfg = ControllerConfig(
+        adapt=spec.controller != "no_adapt",
+        # Without adaptation the hold keeps the initial grasp (the paper's "without").
+        grip_mode="force" if spec.controller == "he_agpt" else "opening",
+    )
     max_ticks = int(spec.max_duration_s * cfg.rate_hz) + 16
-    # Every controller gets the same per-object opening floor (no squeeze past the crush force).
-    squeeze = squeeze_limit_mm(spec.obj, world.physics.skin_stiffness_n_per_mm)
     ctrl: Controller
     if spec.controller == "slip_servo":
         ctrl = SlipServoController(
@@ -220,7 +245,6 @@ def _run_controller(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
             cfg,
             params=spec.servo,
             object_width_mm=spec.obj.width_mm,
-            max_squeeze_mm=squeeze,
             max_ticks=max_ticks,
         )
     else:
@@ -229,7 +253,6 @@ def _run_controller(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
             engine,
             cfg,
             object_width_mm=spec.obj.width_mm,
-            max_squeeze_mm=squeeze,
             max_ticks=max_ticks,
         )
     # The run log has no table-contact column: record it from the truth after every tick.
@@ -250,6 +273,8 @@ def _run_controller(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
         holding=np.isin(state, _HOLDING_CODES),
         adapting=state == _ADAPT_CODE,
         command=c["action.opening"].astype(np.float64),
+        command_force=c["action.force"].astype(np.float64),
+        force_channel=ctrl._force_mode,
         opening=c["observation.opening"].copy(),
         force_n=c["observation.force_n"].copy(),
         normal_n=0.5 * (c["sim.normal_force_n.0"] + c["sim.normal_force_n.1"]),
@@ -293,6 +318,7 @@ def _run_expert(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
         for name in (
             "t",
             "command",
+            "command_force",
             "opening",
             "force",
             "normal",
@@ -334,10 +360,11 @@ def _run_expert(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
         u = op.step(t, truth, gs)
         if u is not None:
             command = float(
-                world.gripper.command(u, op.config.command_speed, op.force_limit).opening
+                world.gripper.command(u, op.config.command_speed, op.force_units).opening
             )
         cols["t"][n] = t
         cols["command"][n] = command
+        cols["command_force"][n] = op.force_units
         cols["opening"][n] = gs.opening
         cols["force"][n] = gs.force_n
         cols["normal"][n] = 0.5 * (truth.normal_force_n[0] + truth.normal_force_n[1])
@@ -369,6 +396,8 @@ def _run_expert(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
         holding=flags["holding"][:n],
         adapting=np.zeros(n, dtype=bool),
         command=cols["command"][:n],
+        command_force=cols["command_force"][:n],
+        force_channel=True,
         opening=cols["opening"][:n],
         force_n=cols["force"][:n],
         normal_n=cols["normal"][:n],

@@ -29,6 +29,7 @@ WITHIN_LIMIT = 0.10  # "within 10 % of each object's physical limit"
 _COLOURS = {
     "no_adapt": "#9e9e9e",
     "he_agpt": "#1f77b4",
+    "he_agpt_paper": "#9467bd",
     "slip_servo": "#ff7f0e",
     "expert": "#2ca02c",
 }
@@ -295,6 +296,130 @@ def acceptance(table1: list[dict[str, Any]], suite: dict[str, Any] | None) -> li
     return out
 
 
+def acceptance_load_tracking(
+    table1: list[dict[str, Any]], suite: dict[str, Any] | None, runs: list[dict[str, Any]]
+) -> list[dict[str, Any]]:
+    """The load-tracking targets (docs/evaluation.md): initial grasp, pour, economy, suite,
+    the side-by-side; each line MET / NOT MET with the numbers."""
+    out: list[dict[str, Any]] = []
+
+    def line(ident: str, text: str, met: bool | None, detail: str) -> None:
+        out.append({"id": ident, "criterion": text, "met": met, "detail": detail})
+
+    ctrls = {r["controller"] for r in runs}
+    if "he_agpt" not in ctrls:
+        return out
+    g = initial_grasp_summary(runs, "he_agpt")
+    if g["runs"]:
+        over = {o: v for o, v in g["per_object"].items() if v is None or v > 1.3}
+        share = 1.0 - g["lift_slipped"] / g["runs"]
+        line(
+            "initial_grasp",
+            "Initial grasp at most 1.3x the empty object's minimum on every test object, no slip "
+            "or drop at the lift in at least 99 % of runs",
+            (not over and share >= 0.99) if g["per_object"] else None,
+            "grip / minimum at the first hold: "
+            + ", ".join(f"{o} {_fmt(v)}" for o, v in g["per_object"].items())
+            + f"; lift without slip or drop {100 * share:.0f} % of {g['runs']} runs",
+        )
+    rows = [r for r in table1 if r["controllers"].get("he_agpt", {}).get("held_mean_g") is not None]
+    if rows:
+        fr = {r["object"]: r["controllers"]["he_agpt"]["held_mean_g"] / r["limit_g"] for r in rows}
+        crushed = sum(r["controllers"]["he_agpt"].get("crushes", 0) for r in rows)
+        mean_fr = float(np.mean(list(fr.values())))
+        line(
+            "pour_limit",
+            "Pour: mean held at least 95 % of the physical limit, every object at least 90 %, "
+            "no crushed run",
+            mean_fr >= 0.95 and min(fr.values()) >= 0.90 and crushed == 0,
+            f"mean {100 * mean_fr:.0f} %; "
+            + ", ".join(f"{o} {100 * v:.0f} %" for o, v in fr.items())
+            + f"; crushed runs {crushed}",
+        )
+    e = economy(runs, "he_agpt")
+    if e["runs"]:
+        ok = (
+            e["mean_force_ratio"] is not None
+            and e["mean_force_ratio"] <= 1.3
+            and (e["worst_force_ratio"] or 0.0) <= 1.6
+            and e["excess_force_n"] is not None
+            and e["excess_force_n"] <= 0.6
+        )
+        line(
+            "economy",
+            "Grip economy over the pour and the suite: mean grip at most 1.3x the minimum, no "
+            "object above 1.6x, mean excess at most 0.6 N",
+            ok,
+            f"mean {_fmt(e['mean_force_ratio'])}x, worst {e['worst_object']} "
+            f"{_fmt(e['worst_force_ratio'])}x, excess {_fmt(e['excess_force_n'])} N",
+        )
+        rec = e["adapt_recovered"] / e["adapt_entered"] if e["adapt_entered"] else None
+        if suite and "he_agpt" in suite["per_controller"]:
+            s = suite["per_controller"]["he_agpt"]
+            react = s.get("reaction_s_median")
+            ok = (
+                s["drops_below_limit"] == 0
+                and s.get("crushes_below_limit", 0) == 0
+                and (rec is None or rec >= 0.95)
+                and react is not None
+                and react <= 0.075
+            )
+            line(
+                "suite_tracking",
+                "Suite: no drop and no crush below the limit, ADAPT back to HOLD in at least 95 % "
+                "of the runs that entered it, median reaction at most 75 ms",
+                ok,
+                f"drops {s['drops_below_limit']}, crushes {s.get('crushes_below_limit', 0)} in "
+                f"{s['below_limit_runs']} below-limit runs; ADAPT -> HOLD "
+                f"{e['adapt_recovered']}/{e['adapt_entered']}; median reaction "
+                f"{_fmt(react, 3)} s",
+            )
+    # Side by side: he-AGPT ahead of the others on drops and grip force, 90 % of the expert.
+    others = [c for c in ("he_agpt_paper", "slip_servo", "no_adapt") if c in ctrls]
+    if rows and others:
+
+        def drops(c: str) -> int:
+            n = sum(
+                1
+                for r in _ok(runs)
+                if r["controller"] == c and r["protocol"] == "table1" and r["dropped"]
+            )
+            n += sum(
+                1
+                for r in _ok(runs)
+                if r["controller"] == c
+                and r["protocol"] == "suite"
+                and r.get("below_limit")
+                and r["dropped"]
+            )
+            return n
+
+        he_d, he_f = drops("he_agpt"), economy(runs, "he_agpt")["mean_force_ratio"]
+        parts, ok = [], True
+        for c in others:
+            d, f = drops(c), economy(runs, c)["mean_force_ratio"]
+            ahead = he_d <= d and he_f is not None and f is not None and he_f <= f
+            ok = ok and ahead
+            parts.append(f"{LABELS[c]}: {d} drops, {_fmt(f)}x")
+        ex = [r for r in rows if r["controllers"].get("expert", {}).get("held_mean_g") is not None]
+        share = None
+        if ex:
+            share = sum(r["controllers"]["he_agpt"]["held_mean_g"] for r in ex) / max(
+                sum(r["controllers"]["expert"]["held_mean_g"] for r in ex), 1e-9
+            )
+            ok = ok and share >= 0.9
+        line(
+            "side_by_side",
+            "he-AGPT ahead of the paper's law, the slip servo and no adaptation on drops and grip "
+            "force, and at least 90 % of the scripted expert's held weight",
+            ok,
+            f"he-AGPT: {he_d} drops, {_fmt(he_f)}x; "
+            + "; ".join(parts)
+            + (f"; held weight {100 * share:.0f} % of the expert's" if share is not None else ""),
+        )
+    return out
+
+
 # -- Markdown ----------------------------------------------------------------------------------
 def _cell(stats: dict[str, Any] | None) -> str:
     if not stats or stats.get("held_mean_g") is None:
@@ -322,6 +447,97 @@ def _fmt(x: Any, nd: int = 2, unit: str = "") -> str:
     if isinstance(x, float):
         return f"{x:.{nd}f}{unit}"
     return f"{x}{unit}"
+
+
+def economy(runs: list[dict[str, Any]], controller: str) -> dict[str, Any]:
+    """Grip economy and recovery of one controller over the pour and the suite runs (below the
+    limit): mean and worst per-object grip / minimum, mean excess force (N), and how many of
+    the runs that entered ADAPT came back to HOLD."""
+    rs = [
+        r
+        for r in _ok(runs)
+        if r["controller"] == controller and (r["protocol"] == "table1" or r.get("below_limit"))
+    ]
+    per_obj: dict[str, list[float]] = {}
+    for r in rs:
+        if r.get("mean_force_ratio") is not None:
+            per_obj.setdefault(r["object"], []).append(float(r["mean_force_ratio"]))
+    obj_means = {o: float(np.mean(v)) for o, v in per_obj.items()}
+    entered = [r for r in rs if r.get("entered_adapt")]
+    return {
+        "runs": len(rs),
+        "mean_force_ratio": _rnd(_mean(obj_means.values())),
+        "worst_object": max(obj_means, key=lambda o: obj_means[o]) if obj_means else None,
+        "worst_force_ratio": _rnd(max(obj_means.values())) if obj_means else None,
+        "excess_force_n": _rnd(_mean(r.get("excess_force_n") for r in rs)),
+        "adapt_entered": len(entered),
+        "adapt_recovered": sum(1 for r in entered if r.get("recovered")),
+    }
+
+
+def initial_grasp_summary(runs: list[dict[str, Any]], controller: str) -> dict[str, Any]:
+    """Over the pour runs: per object the mean grip at the first hold over the empty object's
+    minimum, and the share of runs that slipped or fell at the lift."""
+    rs = [r for r in _ok(runs) if r["controller"] == controller and r["protocol"] == "table1"]
+    per: dict[str, list[float]] = {}
+    for r in rs:
+        if r.get("initial_force_ratio") is not None:
+            per.setdefault(r["object"], []).append(float(r["initial_force_ratio"]))
+    slipped = sum(1 for r in rs if r.get("lift_slipped"))
+    return {
+        "runs": len(rs),
+        "per_object": {o: _rnd(float(np.mean(v))) for o, v in sorted(per.items())},
+        "lift_slipped": slipped,
+    }
+
+
+def _economy_lines(runs: list[dict[str, Any]], ctrls: list[str]) -> list[str]:
+    lines = ["", "## Initial grasp", ""]
+    lines.append(
+        "Grip force over the first 0.5 s of the first hold (before the pour) over the minimum "
+        "that holds the empty object (load / 2μ), mean over seeds; slipped = runs where the "
+        "object moved more than 1 mm in the fingers, or fell, by the first hold."
+    )
+    lines.append("")
+    objs = sorted({r["object"] for r in runs if r["protocol"] == "table1"})
+    head = ["controller", *objs, "slipped at the lift"]
+    lines.append("| " + " | ".join(head) + " |")
+    lines.append("|" + "---|" * len(head))
+    for c in ctrls:
+        g = initial_grasp_summary(runs, c)
+        if not g["runs"]:
+            continue
+        cells = [_fmt(g["per_object"].get(o)) for o in objs]
+        lines.append(
+            f"| {LABELS[c]} | " + " | ".join(cells) + f" | {g['lift_slipped']}/{g['runs']} |"
+        )
+    lines += ["", "## Grip economy and recovery", ""]
+    lines.append(
+        "Over the pour runs and the suite runs below the limit: grip / minimum = mean normal force "
+        "over the minimum that holds (load / 2μ), averaged per object, then over objects; excess "
+        "= mean (grip − minimum) in N over all runs; recovery = runs that came back from ADAPT to "
+        "HOLD / runs that entered ADAPT."
+    )
+    lines.append("")
+    head = ["controller", "grip / minimum (mean)", "worst object", "excess N", "ADAPT → HOLD"]
+    lines.append("| " + " | ".join(head) + " |")
+    lines.append("|" + "---|" * len(head))
+    for c in ctrls:
+        e = economy(runs, c)
+        if not e["runs"]:
+            continue
+        worst = f"{e['worst_object']} {_fmt(e['worst_force_ratio'])}" if e["worst_object"] else "–"
+        rec = (
+            f"{e['adapt_recovered']}/{e['adapt_entered']}"
+            f" ({100.0 * e['adapt_recovered'] / e['adapt_entered']:.0f} %)"
+            if e["adapt_entered"]
+            else "–"
+        )
+        lines.append(
+            f"| {LABELS[c]} | {_fmt(e['mean_force_ratio'])} | {worst} | "
+            f"{_fmt(e['excess_force_n'])} | {rec} |"
+        )
+    return lines
 
 
 def render_markdown(data: dict[str, Any]) -> str:
@@ -386,6 +602,12 @@ def render_markdown(data: dict[str, Any]) -> str:
         lines.append(f"- **{mark}** — {a['criterion']}. {a['detail']}.")
     if meta.get("placeholder_models"):
         lines.append("- (placeholder models: these lines test the pipeline, not the method)")
+    tracking = data.get("acceptance_load_tracking") or []
+    if tracking:
+        lines += ["", "## Acceptance (load tracking with the least force)", ""]
+        for a in tracking:
+            mark = {True: "MET", False: "NOT MET", None: "NOT EVALUATED"}[a["met"]]
+            lines.append(f"- **{mark}** — {a['criterion']}. {a['detail']}.")
     lines += ["", "## Table I: heaviest weight held while water is poured in (g)", ""]
     lines.append(
         "Mean ± sd over seeds of the heaviest true mass held intact (not dropped, not crushed); "
@@ -502,6 +724,7 @@ def render_markdown(data: dict[str, Any]) -> str:
                     cell += f" ({x['success_below_limit']}/{x['below_limit_runs']})"
                 cells.append(cell)
             lines.append("| " + " | ".join(cells) + " |")
+    lines += _economy_lines(data["runs"], ctrls)
     tuning = meta.get("tuning")
     if tuning:
         lines += ["", "## Slip servo tuning (training objects only)", ""]
@@ -699,6 +922,7 @@ def build_report_data(
     return {
         "meta": meta,
         "acceptance": acceptance(table1, suite),
+        "acceptance_load_tracking": acceptance_load_tracking(table1, suite, runs),
         "table1": table1,
         "suite": suite,
         "typical": typical,

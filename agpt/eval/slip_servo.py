@@ -93,6 +93,7 @@ class SlipServoController(Controller):
         **kwargs: Any,
     ) -> None:
         super().__init__(backend, engine, cfg, **kwargs)
+        self._force_mode = False  # the baseline's own force servo drives the opening
         self.params = p = params or SlipServoParams()
         dt = self.cfg.period_s
         self._a_lp = 1.0 - math.exp(-2.0 * math.pi * p.lp_cutoff_hz * dt)

@@ -93,6 +93,11 @@ class AdaptTrainConfig:
     epochs: int = 100
     val_fraction: float = 0.2
     seed: int = 0
+    #: What the policy learns: "dforce_n" = the expert's grip decision (its force set-point
+    #: 0.25 s ahead minus the measured grip, N), for the force channel; "dtheta" = the paper's
+    #: label, the command's offset from the measured opening (on a stiff object a servo
+    #: deflection, i.e. a force, not a decision).
+    target: str = "dforce_n"
 
 
 @dataclass

@@ -48,6 +48,10 @@ class TrainingDataError(ValueError):
     """The dataset cannot be trained on; the message names the file, set or column."""
 
 
+#: Adaptation labels the policy can learn (``adaptation.target``; docs/data.md).
+ADAPT_TARGETS = ("dforce_n", "dtheta")
+
+
 @dataclass
 class TrainConfig:
     grasp: GraspTrainConfig = field(default_factory=GraspTrainConfig)
@@ -146,6 +150,7 @@ def load_sets(
     negatives: str = "paper",
     slip_mm_s: float = 1.0,
     grasp: GraspTrainConfig | None = None,
+    adapt_target: str = "dforce_n",
 ) -> Sets:
     from agpt.data.dataset import DatasetError, load_set
 
@@ -221,7 +226,13 @@ def load_sets(
         raise TrainingDataError(f"{data_dir / 'stability'}: needs both stable and unstable rows")
 
     t, e, f = rows("adaptation")
-    ay = t.column("label.dtheta").to_numpy().astype(np.float64)
+    label = f"label.{adapt_target}"
+    if adapt_target not in ADAPT_TARGETS or label not in t.column_names:
+        raise TrainingDataError(
+            f"{data_dir / 'adaptation'}: adaptation.target={adapt_target!r} needs the column "
+            f"{label!r} (targets: {', '.join(ADAPT_TARGETS)}; rebuild the set if it is missing)"
+        )
+    ay = t.column(label).to_numpy().astype(np.float64)
     keep = np.isfinite(ay) & (f >= window_steps - 1)
     if not keep.any():
         raise TrainingDataError(
@@ -337,7 +348,13 @@ def train_all(
 
     def sets_of(directory: Path, features: EpisodeFeatures) -> Sets:  # training and test alike
         return load_sets(
-            directory, features, cfg.adaptation.window_steps, sc.negatives, sc.slip_mm_s, gc
+            directory,
+            features,
+            cfg.adaptation.window_steps,
+            sc.negatives,
+            sc.slip_mm_s,
+            gc,
+            adapt_target=cfg.adaptation.target,
         )
 
     sets = sets_of(data_dir, feats)
@@ -488,6 +505,7 @@ def train_all(
         export_adaptation(
             policy,
             out_dir / "adaptation.safetensors",
+            outputs=(cfg.adaptation.target,),
             data_sha=data_hash(sets.adapt_w, sets.adapt_y),
             metrics=metrics_a,
         ),
@@ -495,6 +513,14 @@ def train_all(
     report["exported"] = [str(p) for p in paths]
     write_report(report, g_curves, a_curves, report_dir)
     return report
+
+
+def _target_words(report: dict[str, Any]) -> str:
+    """How the report names the policy's target and its unit."""
+    target = report.get("config", {}).get("adaptation", {}).get("target", "dtheta")
+    if target == "dforce_n":
+        return "the grip decision dforce_n (N)"
+    return "Δθ (opening units)"
 
 
 # -- report --------------------------------------------------------------------------------------
@@ -605,7 +631,8 @@ def write_report(report: dict[str, Any], g_curves: Any, a_curves: Any, out: Path
         "",
         "## Adaptation policy",
         "",
-        f"Held-out objects: MAE of Δθ {a['val_mae_opening']:.2f} opening units (predicting 0: "
+        f"Held-out objects: MAE of {_target_words(report)} {a['val_mae_opening']:.2f} "
+        f"(predicting 0: "
         f"{a['baseline_zero_mae_opening']:.2f}; "
         f"predicting the mean: {a['baseline_mean_mae_opening']:.2f})"
         + (

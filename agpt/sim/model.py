@@ -77,8 +77,7 @@ class WallShape:
     its ``crush_force_n`` as the limit load:
 
     * up to the peak, F = F_peak (2u - u^2) with u = squeeze / x_peak and x_peak = 2 F_peak / k0
-      (a parabola: slope k0 at zero, zero at the peak; the slope is down to 45 % of k0 at 95 %
-      of the peak);
+      (a parabola: slope k0 at zero, k0·sqrt(1 - F/F_peak) on the way, zero at the peak);
     * past the peak the wall dents: F falls linearly to ``dented_fraction`` x F_peak over
       ``dent_u`` x x_peak, then stays there.
 

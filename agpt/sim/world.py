@@ -661,20 +661,26 @@ class SimWorld:
             if tr.lost == 1:
                 tr.lost_off_table = not tr.on_table
             opened = self.gripper.target_gap_mm > self.object.width_mm
-            if tr.on_table and not tr.lost_off_table and (opened or not tr.lifted):
-                # Put down and let go: a release, not a drop. A new grasp re-arms everything.
+            if tr.on_table and (opened or not tr.lifted):
+                # Put down and let go (the fingers opened, the table carries it): a release,
+                # not a drop. A new grasp re-arms everything.
                 tr.was_grasped = False
                 tr.ref_pos = tr.ref_mat = None
             elif (
                 not tr.dropped
                 and tr.lifted
-                and (tr.lost >= tc.contact_lost_frames or (tr.lost_off_table and tr.on_table))
+                and (
+                    tr.lost >= tc.contact_lost_frames
+                    or (tr.lost_off_table and tr.on_table and not opened)
+                )
             ):
-                # Contact went without the fingers opening: a drop, also when the object lands
-                # on the table before contact_lost_frames (a short fall from a low lift) or
-                # never left it (the fingers slid up it).
+                # Contact went in the air, or without the fingers opening: a drop, also when
+                # the object lands on the table before contact_lost_frames (a short fall from
+                # a low lift) or never left it (the fingers slid up it).
                 tr.dropped, tr.drop_t_s = True, self.t_s
-        if tr.was_grasped and tr.slip_mm > tc.drop_slip_mm and not tr.dropped:
+        # Sliding down the pads while the table carries the object is putting it down, not a
+        # drop (a light grip gives way as the arm places it).
+        if tr.was_grasped and tr.slip_mm > tc.drop_slip_mm and not tr.dropped and not tr.on_table:
             tr.dropped, tr.drop_t_s = True, self.t_s
 
     def truth(self) -> SimTruth:

@@ -252,6 +252,8 @@ def test_released() -> None:
     m.inputs.gripper_moving = True
     assert m.evaluate() is None
     m.inputs.gripper_moving = False
+    assert m.evaluate() is None  # the fingers have not opened yet (the status lags)
+    m.inputs.fingers_open = True
     fire(m, State.IDLE, "released")
 
 

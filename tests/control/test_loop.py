@@ -178,9 +178,12 @@ def test_fault_can_open_when_configured(engine_factory) -> None:
     assert after and after[0][1] == 1000
 
 
-def test_adaptation_applies_policy_within_the_safety_limits(engine_factory) -> None:
-    cfg = FAST.replace(adapt=True, unstable_ticks=1)
-    ctrl = controller(engine_factory, cfg)
+def test_adaptation_applies_policy_within_the_safety_limits() -> None:
+    from agpt.core import MODELS_DIR
+
+    # The paper's law, with the paper-literal models (a policy on dtheta).
+    cfg = FAST.replace(adapt=True, unstable_ticks=1, grip_mode="opening")
+    ctrl = controller(lambda: load_engine(Path(MODELS_DIR) / "paper"), cfg)
     ctrl.run(3.5)
     cols = ctrl.log.columns()
     adapt = np.flatnonzero(cols["fsm.state"] == STATE_CODES[State.ADAPT])

@@ -152,5 +152,5 @@ def test_tuning_refuses_test_objects() -> None:
     check_training_only(load_builtin_objects("train"))
 
 
-def test_controllers_are_the_four() -> None:
-    assert CONTROLLERS == ("no_adapt", "he_agpt", "slip_servo", "expert")
+def test_controllers_are_the_five() -> None:
+    assert CONTROLLERS == ("no_adapt", "he_agpt", "he_agpt_paper", "slip_servo", "expert")

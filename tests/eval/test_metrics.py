@@ -94,3 +94,44 @@ def test_a_drop_before_the_onset_is_told_apart() -> None:
     s = _series(contact=contact)
     m = suite_metrics(s, RunSpec("suite", "x", "he_agpt", obj, 0, window_s=(0.5, 2.0)))
     assert not m["success"] and m["dropped"] and m["dropped_before_onset"]
+
+
+def test_reaction_counts_a_tightening_force_set_point() -> None:
+    from agpt.eval.metrics import REACTION_FORCE_RISE
+
+    force = np.full(400, 100.0)
+    force[200:] = 101.0  # the set-point wavers by a unit: not a reaction
+    force[260:] = 100.0 * (1.0 + REACTION_FORCE_RISE) + 1.0
+    s = _series(command_force=force)
+    # the opening command never changes; the force set-point tightens at tick 260
+    assert reaction_s(s, 180 / 160.0, 3.0) == (260 - 180) / 160.0
+    command = np.full(400, 700.0)
+    command[190:] = 701.0  # opening turned *up* (looser): not a reaction either
+    s = _series(command=command)
+    assert reaction_s(s, 180 / 160.0, 3.0) is None
+
+
+def test_adapt_recovery_and_excess_force() -> None:
+    from agpt.eval.metrics import adapt_recovery, excess_force_n
+
+    adapting = np.zeros(400, dtype=bool)
+    assert adapt_recovery(_series(adapting=adapting)) == {
+        "entered_adapt": False,
+        "recovered": False,
+    }
+    adapting[200:300] = True
+    assert adapt_recovery(_series(adapting=adapting))["recovered"]  # held after tick 300
+    adapting[300:] = True
+    assert not adapt_recovery(_series(adapting=adapting))["recovered"]  # adapting to the end
+    s = _series()  # grip 2 N, load 1 N, mu 0.5: minimum 1 N
+    assert excess_force_n(s, np.ones(400, dtype=bool), 0.5) == 1.0
+
+
+def test_initial_grasp_ratio_and_slip_at_the_lift() -> None:
+    from agpt.eval.metrics import initial_grasp
+
+    s = _series()  # first hold at 1.0 s: grip 2 N over a 1 N minimum (mu 0.5)
+    assert initial_grasp(s, 0.5) == {"initial_force_ratio": 2.0, "lift_slipped": False}
+    slip = np.zeros(400)
+    slip[150:] = 3.0  # slid 3 mm during the lift, before the first hold at tick 160
+    assert initial_grasp(_series(slip_mm=slip), 0.5)["lift_slipped"]

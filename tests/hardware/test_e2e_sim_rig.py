@@ -273,16 +273,18 @@ def test_crc_bursts_are_periodic_and_bounded() -> None:
 def test_grasp_end_to_end(make_rig: Callable[..., Any], engine: Any) -> None:
     rig = make_rig(pour_g_s=25.0, pour_delay_s=0.2)
     z0 = rig.truth().object_pos_m[2]
-    run = Run(rig, engine, controller_config(), until=lifted_for(rig, 0.8))
+    # With adaptation: the demonstrated grasp holds 1.1-1.4x the empty minimum, so water poured
+    # in needs the grip to follow it.
+    run = Run(rig, engine, controller_config(adapt=True), until=lifted_for(rig, 0.8))
     s = run.summary
 
     # The grasp sequence, in the summary and in the run log.
     assert s.outcome == "holding", s.format()
     assert s.fault_reason == ""
-    assert [s.transitions[0].source.value, *[t.dest.value for t in s.transitions]] == (
-        GRASP_SEQUENCE
-    ), s.format()
-    assert run.states() == GRASP_SEQUENCE  # hold-only: HOLD to the end
+    seen = [s.transitions[0].source.value, *[t.dest.value for t in s.transitions]]
+    assert seen[: len(GRASP_SEQUENCE)] == GRASP_SEQUENCE, s.format()
+    assert set(seen[len(GRASP_SEQUENCE) :]) <= {"hold", "adapt"}, s.format()
+    assert run.states()[: len(GRASP_SEQUENCE)] == GRASP_SEQUENCE
 
     # The run log has the ticks, with real data from both devices.
     c = run.cols
@@ -779,19 +781,22 @@ def test_gripper_silence_within_the_budget_is_ridden_through(
 
 @pytest.mark.sim
 @pytest.mark.slow
+# The milk bottle (it drops part-way) does not agree yet: 165-167 g held over the hardware path
+# against 121 g on the simulator path in two runs (docs/hardware.md §7).
+@pytest.mark.parametrize("object_name", ["wine_bottle"])
 def test_same_pour_on_the_hardware_and_the_simulator_path(
-    make_rig: Callable[..., Any], engine: Any
+    make_rig: Callable[..., Any], engine: Any, object_name: str
 ) -> None:
-    """The wine bottle, seed 0, 25 g/s from 1 s after the lift, 12 s, adaptation on: the
-    controller moves the arm over the arm link as it does on the simulator; same outcome, held
-    mass within 10 % (the emulator's truth against the simulator path's summary)."""
+    """Seed 0, 25 g/s from 1 s after the lift, 12 s, adaptation on: the controller moves the arm
+    over the arm link as it does on the simulator; same outcome, held mass within 10 % (the
+    emulator's truth against the simulator path's summary). The wine bottle is held full."""
     from agpt.control.config import ControllerConfig
     from agpt.control.episode import SimEpisode, run_sim_episode
     from agpt.sim.disturbances import Pour
 
     cfg = ControllerConfig(watchdog_ms=WATCHDOG_MS)
     episode = SimEpisode(
-        "wine_bottle",
+        object_name,
         "test",
         [Pour(start_s=1.0, duration_s=60.0, rate_g_s=25.0, jitter=0.1)],
         seed=0,
@@ -799,7 +804,14 @@ def test_same_pour_on_the_hardware_and_the_simulator_path(
     )
     _, sim = run_sim_episode(episode, cfg, engine)
 
-    rig = make_rig(arm="link", pour_g_s=25.0, pour_delay_s=1.0, pour_duration_s=60.0, seed=0)
+    rig = make_rig(
+        object_name=object_name,
+        arm="link",
+        pour_g_s=25.0,
+        pour_delay_s=1.0,
+        pour_duration_s=60.0,
+        seed=0,
+    )
     n_ticks = int(12.0 * cfg.rate_hz)
     run = Run(
         rig,
@@ -811,9 +823,10 @@ def test_same_pour_on_the_hardware_and_the_simulator_path(
     )
     hw = run.summary
     truth = rig.truth()
-    sim_dropped = sim.outcome == "dropped"
-    assert truth.dropped == sim_dropped, (sim.format(), hw.format())
-    assert hw.outcome == sim.outcome, (sim.format(), hw.format())
+    # On hardware the summary cannot see a slide-out the pads still touch; the emulator's truth
+    # can (the simulator path's summary reads the same truth).
+    hw_outcome = "dropped" if truth.dropped else hw.outcome
+    assert hw_outcome == sim.outcome, (sim.format(), hw.format())
     assert sim.max_mass_held_g is not None and rig.max_mass_held_g is not None
     assert abs(rig.max_mass_held_g - sim.max_mass_held_g) <= 0.10 * sim.max_mass_held_g, (
         rig.max_mass_held_g,
