@@ -83,7 +83,12 @@ class ControllerConfig:
     # Gross slip on the pads reads as taxel changes far above the noise (measured on the
     # mouthwash: 99.9 % of still ticks under 61 counts, the median slipping tick 98).
     slip_ds_counts: float = _f(70.0, 1.0, 1e6, "force mode: a taxel change above this = slip")
+    slip_ds_rel: float = _f(0.05, 0.0, 10.0, "... plus this x the largest taxel reading")
     slip_blank_s: float = _f(0.1, 0.0, 10.0, "... not within this of the grip's own step")
+    adapt_rise_max: float = _f(1.5, 1.0, 100.0, "... up to this x the level ADAPT began at")
+    margin_deadband: float = _f(
+        0.5, 0.0, 1e6, "force mode: unstable only below -this (the estimator's margin)"
+    )
     relax_rate: float = _f(0.02, 0.0, 10.0, "stable: the hold level eases by this fraction/s")
     relax_after_s: float = _f(1.0, 0.0, 60.0, "... after being stable this long")
     relax_floor: float = _f(0.75, 0.0, 1.0, "... to no less than this x the first hold's force")

@@ -62,6 +62,7 @@ class GripLaw:
         self._soft_steps = 0
         self._quiet_ticks = 0
         self._may_relax = True  # until the first slip
+        self._adapt_entry_n = 0.0
         self.trend_n_s = 0.0  # the load's growth as successive slips showed it (N/s)
         self._last_slip_t_s: float | None = None
         self._last_slip_n = 0.0
@@ -116,11 +117,19 @@ class GripLaw:
         # and slipping would take turns until the object goes).
         self._may_relax = False
 
+    def enter_adapt(self) -> None:
+        """Real-time. ADAPT begins: its rise is bounded from the level it starts at."""
+        self._adapt_entry_n = max(self.level_n, self.cfg.grip_min_n)
+
     def tighten(self) -> None:
         """Real-time. ADAPT while still unstable: the level keeps rising (``adapt_gain`` per
-        second, relative), the paper's "adapt until stable" on the force channel."""
+        second, relative), the paper's "adapt until stable" on the force channel, up to
+        ``adapt_rise_max`` times the level ADAPT began at (an estimator that calls a
+        firm grasp unstable must not drive the grip to the cap)."""
         c = self.cfg
-        self.level_n = min(self.level_n * (1.0 + c.adapt_gain * c.period_s), self.cap_n)
+        top = min(self.cap_n, c.adapt_rise_max * self._adapt_entry_n)
+        if self.level_n < top:
+            self.level_n = min(self.level_n * (1.0 + c.adapt_gain * c.period_s), top)
 
     def follow(self, target_n: float) -> None:
         """Real-time. ADAPT with a policy that decides the grip (``dforce_n``): the level goes

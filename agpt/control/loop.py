@@ -294,7 +294,9 @@ class Controller:
         np.abs(self.features.delta_taxels, out=self._abs_ds)
         max_ds = float(self._abs_ds.max())
         if self._force_mode and fsm.state in _HOLDING:
-            margin = self._slip_vibration(margin, max_ds)
+            # A margin just under the threshold is no call to squeeze harder: the estimator
+            # calls grasps firmer than any demonstration slightly unstable too.
+            margin = self._slip_vibration(margin + cfg.margin_deadband, max_ds)
         i.margin = margin
         if margin < 0.0:
             i.unstable_run += 1
@@ -415,9 +417,14 @@ class Controller:
         if self._vib_blank > 0:
             self._vib_blank -= 1
             return margin
-        if max_ds > cfg.slip_ds_counts:
+        # The skin's noise grows with its load: the threshold does too.
+        if max_ds > cfg.slip_ds_counts + cfg.slip_ds_rel * self._max_taxel():
             return min(margin, -1.0)
         return margin
+
+    def _max_taxel(self) -> float:
+        """Real-time. The largest calibrated taxel reading this tick (counts)."""
+        return float(self.features.taxels.max())
 
     def _grip_update(self, before: State, margin: float) -> None:
         """Real-time. Feed the grip law from contact to release; start it at the first hold,
@@ -431,6 +438,8 @@ class Controller:
         if st in _CARRYING and not grip.coupled:
             grip.couple(self._grip_force_n, i.load_shift_mm)  # lifted: the load is on the pads
         new_run = i.unstable_run == self.cfg.unstable_ticks
+        if st is State.ADAPT and before is not State.ADAPT:
+            grip.enter_adapt()
         if (st is State.ADAPT and before is not State.ADAPT) or (
             new_run and (st is State.LIFT or st is State.ADAPT)
         ):
