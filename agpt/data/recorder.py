@@ -236,6 +236,7 @@ class RunRecorder:
             shutil.rmtree(self.path)
         (self.path / CHUNK_DIR).mkdir(parents=True)
         self._buf = RowBuffer(self.schema, where=str(self.path))
+        self._pending: pa.Table | None = None  # rows taken from the buffer, not yet on disk
         self._chunk = 0
         self._rows_written = 0
         self._last_flush_wall = clock()
@@ -283,7 +284,11 @@ class RunRecorder:
     @property
     def rows(self) -> int:
         """Rows appended so far (flushed or not)."""
-        return self._rows_written + self._buf.n
+        return (
+            self._rows_written
+            + self._buf.n
+            + (self._pending.num_rows if self._pending is not None else 0)
+        )
 
     def begin_episode(self, **info: Any) -> int:
         """Start a new episode (ends the previous one); ``info`` goes into meta.json."""
@@ -356,11 +361,19 @@ class RunRecorder:
         return table.select(self.schema.names).cast(self._arrow_schema)
 
     def flush(self) -> None:
-        """Write buffered rows as one complete Parquet chunk file (atomic rename)."""
+        """Write buffered rows as one complete Parquet chunk file (atomic rename).
+
+        The rows stay pending until their chunk is on disk: a Ctrl-C (or any exception) in the
+        middle of the write leaves them for the next flush -- the one ``close()`` makes from
+        ``atexit`` -- instead of losing them. Rewriting the same chunk name is harmless."""
         self._last_flush_wall = self._clock()
-        if self._buf.n == 0:
-            return
-        self._write_chunk(self._buf.take(self._arrow_schema))
+        while True:
+            if self._pending is None:
+                if self._buf.n == 0:
+                    return
+                self._pending = self._buf.take(self._arrow_schema)
+            self._write_chunk(self._pending)
+            self._pending = None
 
     def _write_chunk(self, table: pa.Table) -> None:
         final = self.path / CHUNK_DIR / f"chunk-{self._chunk:06d}.parquet"
