@@ -72,7 +72,7 @@ class ControllerConfig:
     grip_min_n: float = _f(0.2, 0.0, 100.0, "the hold never presses less than this")
     grip_max_n: float = _f(20.0, 0.0, 1000.0, "... nor more than this")
     load_shift_min_mm: float = _f(0.05, 1e-4, 10.0, "load shift below this is noise (ratio)")
-    slip_boost: float = _f(0.25, 0.0, 10.0, "grip/load ratio and floor rise per slip")
+    slip_boost: float = _f(0.35, 0.0, 10.0, "grip/load ratio and floor rise per slip")
     lift_boost: float = _f(0.25, 0.0, 10.0, "the lift adds this fraction to the initial grasp")
     # The dforce_n policy trained on the shipped demonstrations predicts no better than zero
     # (docs/training/report.md) and, followed upwards, ratcheted the grip into a crush; the law's

@@ -75,12 +75,12 @@ def make_rig() -> Iterator[Callable[..., Any]]:
 
 
 def controller_config(**changes: Any) -> Any:
-    """The shipped configuration with the CI watchdog, hold-only unless ``adapt=True``: the
-    shipped models are untrained placeholders whose "adaptation" opens the fingers until the
-    object falls, and these tests are about the hardware path and the fault handling."""
+    """The shipped configuration with the CI watchdog. With adaptation by default: the
+    demonstrated grasp holds 1.1-1.4x the empty minimum, and without the lift's extra grip and
+    the slip reaction a wine bottle lifted over the link slid out (50 mm) on a quiet machine."""
     from agpt.control.config import ControllerConfig
 
-    changes.setdefault("adapt", False)
+    changes.setdefault("adapt", True)
     return ControllerConfig(watchdog_ms=WATCHDOG_MS, **changes)
 
 
