@@ -42,11 +42,11 @@ def test_wine_bottle_adaptation_keeps_what_the_plain_grasp_drops() -> None:
 @pytest.mark.slow
 def test_milk_bottle_adaptation_holds_more_water() -> None:
     """No object fact reaches the controller: the bottle's crush limit is sensed (the knee of its
-    softening wall), not given. Measured with the shipped models at 25 g/s: 98 g adapted against
+    softening wall), not given. Measured with the shipped models at 25 g/s: 167 g adapted against
     66 g held without adaptation."""
     held_hold, outcome_hold = _pour("milk_bottle", adapt=False)
     held_adapt, outcome_adapt = _pour("milk_bottle", adapt=True)
-    assert held_adapt > held_hold * 1.3, (held_hold, held_adapt)
+    assert held_adapt > held_hold * 1.5, (held_hold, held_adapt)
     # Poured past what 2 pads hold under the crush force, both slip out in the end; the force
     # spike as the bottle leaves the pads is not a crush (the evaluation's reading of sim truth).
     assert outcome_hold == outcome_adapt == "dropped", (outcome_hold, outcome_adapt)
