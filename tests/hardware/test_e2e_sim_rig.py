@@ -74,6 +74,11 @@ def make_rig() -> Iterator[Callable[..., Any]]:
             assert not rig.running
 
 
+#: The gripper-state staleness limit for tests that are not about the link budget: other jobs on
+#: this 2-core box stall threads for 100-650 ms (the CI soak uses the same figure).
+SHARED_BOX_STALE_MS = 700.0
+
+
 def controller_config(**changes: Any) -> Any:
     """The shipped configuration with the CI watchdog. With adaptation by default: the
     demonstrated grasp holds 1.1-1.4x the empty minimum, and without the lift's extra grip and
@@ -705,7 +710,9 @@ def test_noisy_link_grasp_and_place_without_fault(
         controller_config(adapt=True),
         until=lambda c: False,  # ends when placed (IDLE again)
         release=release,
-        link=LinkConfig(),
+        # The shared-box staleness budget (as the CI soak): this test is about corrupted
+        # replies, and other jobs on a 2-core box stall the emulator's thread for 300 ms+.
+        link=LinkConfig(stale_ms=SHARED_BOX_STALE_MS),
         driver=EG2Config(attempt_timeout_s=0.040, retries=2, call_budget_s=0.130),
     )
     s = run.summary
@@ -818,7 +825,7 @@ def test_same_pour_on_the_hardware_and_the_simulator_path(
         engine,
         cfg,
         until=lambda c: c.tick_index >= n_ticks,
-        link=LinkConfig(),
+        link=LinkConfig(stale_ms=SHARED_BOX_STALE_MS),  # the same pour, not the link budget
         driver=EG2Config(attempt_timeout_s=0.040, retries=2, call_budget_s=0.130),
     )
     hw = run.summary
