@@ -80,8 +80,8 @@ class ControllerConfig:
     policy_in_adapt: bool = _f(False, doc="ADAPT follows a dforce_n policy's grip upwards")
     adapt_gain: float = _f(1.0, 0.0, 100.0, "ADAPT, still unstable: level rises this x per s")
     trend_window_s: float = _f(4.0, 0.1, 60.0, "two slips this close give the load's trend")
-    # Gross slip on the pads reads as taxel changes far above the noise (measured on the
-    # mouthwash: 99.9 % of still ticks under 61 counts, the median slipping tick 98).
+    # Gross slip on the pads reads as taxel changes far above the noise (threshold set from one
+    # mouthwash pour's log: docs/controller.md, "Grip").
     slip_ds_counts: float = _f(70.0, 1.0, 1e6, "force mode: a taxel change above this = slip")
     slip_ds_rel: float = _f(0.05, 0.0, 10.0, "... plus this x the largest taxel reading")
     slip_blank_s: float = _f(0.1, 0.0, 10.0, "... not within this of the grip's own step")

@@ -58,8 +58,6 @@ class GraspMachine:
     opening_floor: float = 0.0
     measured_opening: float = float(UNITS_MAX)
     stroke_mm: float = 70.0  # the gripper's stroke: opening units per mm
-    #: Squeeze allowed past contact (mm); the opening floor. Per object when the task knows it.
-    max_squeeze_mm: float = -1.0
     #: CLOSING moves at ``contact_speed`` below this opening (the object's width plus
     #: ``contact_zone_mm``); -1 = width unknown: slow down at the first touch only.
     slow_opening: float = -1.0
@@ -154,7 +152,7 @@ class GraspMachine:
         # in between already squeezed the object, and a floor measured from the squeezed
         # opening would allow that squeeze twice.
         c = self.cfg
-        squeeze_mm = c.max_squeeze_mm if self.max_squeeze_mm < 0 else self.max_squeeze_mm
+        squeeze_mm = c.max_squeeze_mm  # the same for every object: no object fact but width
         squeeze = squeeze_mm * UNITS_MAX / self.stroke_mm
         contact = max(self.measured_opening, self.inputs.touch_opening)
         self.opening_floor = max(0.0, contact - squeeze)
