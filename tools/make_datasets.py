@@ -4,6 +4,12 @@
     .venv/bin/python tools/make_datasets.py --out /tmp/ds --trials 24
     .venv/bin/python tools/make_datasets.py --out data/ --executor ray --ray-address auto
 
+This is ``agpt-dataset build`` plus the simulated trials: each trial's truth becomes the marks a
+person would make (agpt.demo.trial), and the same builder as for recorded logs
+(agpt.data.dataset.DatasetBuilder) labels and cuts them as they arrive. ``--trial-logs DIR``
+also keeps every trial as its own run log; ``agpt-dataset build --logs DIR`` on them gives the
+same sets row for row (tests/data/test_build.py).
+
 Writes out/{episodes,initial_grasp,stability,adaptation}/ (run logs: meta.json + Parquet) and
 out/dataset_card.{md,json}. Seeded: the same arguments give the same data, on either executor.
 See docs/data.md.
@@ -16,7 +22,8 @@ import os
 import sys
 from pathlib import Path
 
-from agpt.data.dataset import PAPER_COUNTS, SETS, DatasetConfig, DatasetError, build_datasets
+from agpt.data.dataset import SETS, DatasetConfig, DatasetError, build_datasets
+from agpt.demo.build import summary_lines
 from agpt.executors import ExecutorError, add_executor_args, make_executor
 from agpt.progress import JobProgress
 
@@ -32,6 +39,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--objects", default="train", help="training catalog: 'train' or a file")
     p.add_argument("--test-objects", default="test", help="catalog that must stay out of training")
     p.add_argument("--no-episodes", action="store_true", help="do not keep the full-rate episodes")
+    p.add_argument(
+        "--trial-logs", type=Path, help="also write each trial as a run log in this directory"
+    )
     p.add_argument("--overwrite", action="store_true", help="replace existing sets in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar or per-trial lines")
     add_executor_args(p)
@@ -64,6 +74,7 @@ def main(argv: list[str] | None = None) -> int:
             progress=progress,
             overwrite=args.overwrite,
             executor=executor,
+            trial_logs=args.trial_logs,
         )
     except (DatasetError, ExecutorError) as exc:
         print(f"make_datasets: error: {exc}", file=sys.stderr)
@@ -71,9 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         bar.close()
         executor.close()
-    for s in SETS:
-        print(f"{s:14s} {card['counts'][s]:6d} points (paper {PAPER_COUNTS[s]})")
-    print(f"card: {args.out / 'dataset_card.md'}  ({card['time']['wall_s']:.1f} s)")
+    for line in summary_lines(card, args.out):
+        print(line)
     return 0
 
 

@@ -3,28 +3,41 @@
 A trial follows the paper's demonstration (§III-B): the gripper is pre-shaped at the grip
 position, the operator closes to contact and squeezes to a stable minimal-force hold, the arm
 lifts, then a person disturbs the object once -- pulls it, presses it or pours water in -- while
-the operator keeps it held. :func:`run_trial` plays it tick by tick, records every tick in the
-run-log schema (with ``sim.*`` truth) and marks the segments the datasets are cut from:
+the operator keeps it held. :func:`run_trial` plays it tick by tick and records every tick in the
+run-log schema (with ``sim.*`` truth). It then makes, from truth, the marks a person at the
+gripper would make during teleoperation (:mod:`agpt.demo.labels`), and labels the trial from
+those marks through the same code as a teleoperated recording:
 
-* ``grasp``  -- first contact (truth: either pad touches) .. the tick the expert judged the hold
-  stable (expert trials that never drop);
-* ``adapt``  -- disturbance onset .. its end + ``settle_s`` (expert trials that never drop);
-* ``drop``   -- first contact .. the drop (truth ``dropped`` latches; careless trials).
+* ``contact`` -- first contact (truth: either pad touches);
+* ``stable``  -- the tick the expert judged the hold stable (the careless operator never does);
+* ``lifted``  -- the end of the lift; ``unstable`` -- the ticks of the hold where truth shows the
+  object sliding faster than ``HOLD_SLIP_MM_S``;
+* ``disturb_start`` / ``disturb_end`` -- the disturbance's first and last tick;
+* ``slipped`` -- the drop (truth ``dropped`` latches) or ``SLIPPED_MM`` down the pads (careless
+  trials); ``discard`` -- an expert trial that dropped.
+
+Segments from them: ``grasp`` = contact .. stable, ``hold`` = lifted .. the end, ``adapt`` =
+the disturbance .. its end + ``agpt.demo.labels.SETTLE_S`` (expert trials that never drop);
+``drop`` = contact .. the drop (careless trials). :func:`record_trial` writes a trial as a run
+log with its marks, as ``agpt-teleop`` writes a demonstration, for ``agpt-dataset build``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
 
 from agpt.data.recorder import RowBuffer, sim_row, tick_row
-from agpt.data.schema import DFORCE_HORIZON_S, Column, make_schema
+from agpt.data.schema import Column, make_schema
 from agpt.demo.expert import CarelessOperator, OperatorConfig, ScriptedExpert
-from agpt.hardware.base import UNITS_MAX, GripperCommand
+from agpt.demo.labels import Mark, label_table, runs, segments_from_marks
+from agpt.hardware.base import GripperCommand
 from agpt.sim.catalog import MAX_GRIP_WIDTH_MM, ObjectSpec, resolve_objects
 from agpt.sim.disturbances import Disturbance, Pour, Push
 from agpt.sim.world import SimWorld
@@ -79,6 +92,7 @@ class TrialResult:
     table: pa.Table
     segments: dict[str, tuple[int, int]]  # name -> (first frame, last frame), inclusive
     info: dict[str, Any] = field(default_factory=dict)
+    marks: list[Mark] = field(default_factory=list)
 
     @property
     def dropped(self) -> bool:
@@ -191,24 +205,40 @@ def run_trial(
         world.tick()
     table = buf.take()
     stable_frame = op.event_frame("stable")
-    segments: dict[str, tuple[int, int]] = {}
     expert = spec.operator == "expert"
-    if expert and drop_frame is None and contact_frame is not None and stable_frame is not None:
-        segments["grasp"] = (contact_frame, stable_frame)
-        if hold_frame is not None and frame_i - 1 > hold_frame:
-            # Lifted and held, disturbance included: labelled per tick from truth (slipping or
-            # not), so firm grasps under load are stable examples too.
-            segments["hold"] = (hold_frame, frame_i - 1)
-        if dist_frames:
-            last_adapt = min(frame_i - 1, dist_frames[-1] + round(spec.settle_s / world.frame_dt_s))
-            segments["adapt"] = (dist_frames[0], last_adapt)
+    # What a person at the gripper would mark, from truth (the one labelling path: the marks
+    # become segments and labels in agpt.demo.labels, for these trials as for a teleoperated
+    # demonstration). The careless operator never judges the grasp ("grasp holds" is the
+    # expert's), and an expert trial that dropped is a failed demonstration: discarded.
+    marks: list[Mark] = []
+    if contact_frame is not None:
+        marks.append(Mark("contact", contact_frame, "truth"))
+    if expert and stable_frame is not None:
+        marks.append(Mark("stable", stable_frame, "truth"))
+    if hold_frame is not None:
+        marks.append(Mark("lifted", hold_frame, "truth"))
+    if dist_frames:
+        marks.append(Mark("disturb_start", dist_frames[0], "truth"))
+        marks.append(Mark("disturb_end", dist_frames[-1], "truth"))
+    if expert and drop_frame is not None:
+        marks.append(Mark("discard", drop_frame, "truth", note="the expert dropped it"))
     if not expert and contact_frame is not None:
         # A careless grasp that slid well down the pads is as unstable as one that fell (it may
         # have come to rest on the table before the drop distance).
         end = drop_frame if drop_frame is not None else slip_frame
         if end is not None:
-            segments["drop"] = (contact_frame, end)
-    table = _label(table, segments, world.gripper.max_force_n, world.frame_dt_s)
+            marks.append(Mark("slipped", end, "truth"))
+    if expert and drop_frame is None and hold_frame is not None and frame_i - 1 > hold_frame:
+        # Lifted and held, disturbance included: unstable where truth shows the object sliding,
+        # so firm grasps under load are stable examples too.
+        slip = np.nan_to_num(table.column("sim.slip_velocity_mm_s").to_numpy())
+        for a, b in runs(slip[hold_frame:frame_i] > HOLD_SLIP_MM_S, offset=hold_frame):
+            marks.append(Mark("unstable", a, "truth", end_frame=b))
+    found = segments_from_marks(marks, frame_i, world.frame_dt_s, where=f"trial {spec.trial_index}")
+    segments = {name: (a, b) for name, a, b in found.spans}
+    table = label_table(
+        table, found, max_force_n=world.gripper.max_force_n, frame_dt_s=world.frame_dt_s
+    )
     final = world.truth()
     info: dict[str, Any] = {
         "object": spec.object,
@@ -226,9 +256,11 @@ def run_trial(
         "frames": frame_i,
         "duration_s": round(frame_i * world.frame_dt_s, 4),
         "final_water_g": round(final.water_g, 2),
-        "segments": {k: list(v) for k, v in segments.items()},
+        "segments": found.as_json(),
+        "marks": [m.as_json() for m in marks],
+        "max_force_n": world.gripper.max_force_n,
     }
-    return TrialResult(spec=spec, table=table, segments=segments, info=info)
+    return TrialResult(spec=spec, table=table, segments=segments, info=info, marks=marks)
 
 
 #: A careless grasp is unstable once the object slid this far down the pads (truth).
@@ -237,41 +269,31 @@ SLIPPED_MM = 5.0
 HOLD_SLIP_MM_S = 1.0
 
 
-def _label(
-    table: pa.Table, segments: dict[str, tuple[int, int]], max_force_n: float, frame_dt_s: float
-) -> pa.Table:
-    """Fill the label.* columns from the segments (see docs/data.md)."""
-    n = table.num_rows
-    seg = np.full(n, "", dtype=object)
-    stable = np.full(n, -1, dtype=np.int8)
-    target = np.full(n, -1, dtype=np.int16)
-    opening = table.column("observation.opening").to_numpy()
-    for name, (a, b) in segments.items():
-        seg[a : b + 1] = name
-        if name == "grasp":
-            stable[a : b + 1] = 1
-            target[a : b + 1] = opening[b]
-        elif name == "drop":
-            stable[a : b + 1] = 0
-        elif name == "hold":
-            slip = np.nan_to_num(table.column("sim.slip_velocity_mm_s").to_numpy())
-            stable[a : b + 1] = np.where(slip[a : b + 1] > HOLD_SLIP_MM_S, 0, 1)
-    action = table.column("action.opening").to_numpy().astype(np.float32)
-    dtheta = action - opening.astype(np.float32)
-    # The grip decision: where the operator's force set-point is DFORCE_HORIZON_S from now,
-    # against the grip measured now (the last ticks look as far ahead as the trial goes).
-    h = max(1, round(DFORCE_HORIZON_S / frame_dt_s))
-    cmd_n = table.column("action.force").to_numpy().astype(np.float64) * max_force_n / UNITS_MAX
-    ahead = np.concatenate([cmd_n[h:], np.full(min(h, n), cmd_n[-1] if n else 0.0)])[:n]
-    measured_n = np.nan_to_num(table.column("observation.force_n").to_numpy().astype(np.float64))
-    dforce = (ahead - measured_n).astype(np.float32)
-    cols: dict[str, pa.Array] = {
-        "label.segment": pa.array(seg.tolist(), type=pa.string()),
-        "label.stable": pa.array(stable),
-        "label.target_opening": pa.array(target),
-        "label.dtheta": pa.array(dtheta),
-        "label.dforce_n": pa.array(dforce),
-    }
-    for name, arr in cols.items():
-        table = table.set_column(table.schema.get_field_index(name), name, arr)
-    return table
+def record_trial(
+    result: TrialResult, path: str | os.PathLike[str], *, overwrite: bool = False
+) -> Path:
+    """Write one trial as a run log (one episode, its marks in ``meta.json``): a scripted
+    demonstration's recording, which ``agpt-dataset build`` reads like a teleoperated one."""
+    from agpt.data.recorder import RunRecorder
+
+    spec = result.spec
+    info = result.info
+    with RunRecorder(
+        path,
+        extra_columns=TRIAL_COLUMNS,
+        sim=True,
+        source="sim",
+        object_name=spec.object,
+        seed=spec.seed,
+        info={"demonstrator": f"scripted {spec.operator}", "max_force_n": info["max_force_n"]},
+        overwrite=overwrite,
+    ) as rec:
+        keep = ("width_mm", "reaction_delay_s", "margin", "dropped", "crushed", "final_water_g")
+        rec.write_episode(
+            result.table,
+            **spec.as_info(),
+            **{f"result.{k}": info[k] for k in keep},
+            max_force_n=info["max_force_n"],
+            marks=[m.as_json() for m in result.marks],
+        )
+    return Path(path)

@@ -1,0 +1,133 @@
+"""agpt-dataset: the three training sets from demonstration run logs.
+
+    agpt-dataset build --logs runs/demos/ --out data/lab/
+    agpt-dataset build --logs runs/cup-1 runs/cup-2 runs/jar-1 --out data/lab/ --overwrite
+
+``--logs`` takes run logs (a directory with ``meta.json``) or directories holding them
+(searched recursively, sorted): teleoperated on hardware or on the simulator
+(``agpt-teleop``), or scripted trials (``agpt.demo.trial.record_trial``). Each episode is
+labelled from its marks -- "grasp holds", "disturbance starts / ends", "slipped" and the
+sensors' own (docs/data.md, agpt.demo.labels) -- by the same code ``tools/make_datasets.py``
+labels the simulated trials with, so a set from the lab and one from the simulator are
+interchangeable in ``agpt-train``. Writes ``out/{episodes,initial_grasp,stability,adaptation}``
+and ``out/dataset_card.{md,json}``; nothing under those names until every log has been checked
+and the build has finished. Exit status: 0 built (sets too small to train are reported), 2 a bad
+log or bad arguments (the message names the log and what is missing; nothing written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, TextIO
+
+from agpt.data.dataset import (
+    PAPER_COUNTS,
+    SETS,
+    BuildConfig,
+    DatasetError,
+    build_from_logs,
+)
+
+
+def summary_lines(card: Mapping[str, Any], out: Path) -> list[str]:
+    """What a build prints: the counts against the paper's, what is too small, the card."""
+    lines = [f"{s:14s} {card['counts'][s]:6d} points (paper {PAPER_COUNTS[s]})" for s in SETS]
+    bal = card["label_balance"]["stability"]
+    lines.append(
+        f"stability labels: {bal.get('stable', 0)} stable, {bal.get('unstable', 0)} unstable; "
+        "episodes: " + ", ".join(f"{k} {v}" for k, v in card["episode_outcomes"].items())
+    )
+    for w in card["too_small"]:
+        lines.append(
+            f"warning: too small to train: {w['set']}: {w['have']} {w['what']}, need at least "
+            f"{w['need']} ({w['why']})"
+        )
+    if card.get("notes_total"):
+        lines.append(f"{card['notes_total']} note(s) on the marks: see the card")
+    lines.append(f"card: {out / 'dataset_card.md'}  ({card['time']['wall_s']:.1f} s)")
+    return lines
+
+
+def _exclude(spec: str | None) -> list[str]:
+    if not spec:
+        return []
+    if spec in ("test", "train") or spec.endswith(".toml"):
+        from agpt.sim.catalog import resolve_objects  # the simulator's catalogs
+
+        return sorted(resolve_objects(spec))
+    return [s for s in spec.split(",") if s]
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="agpt-dataset",
+        description="The paper's three training sets from demonstration run logs",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__.split("\n\n", 1)[1] if __doc__ else None,
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+    b = sub.add_parser("build", help="build the sets and the dataset card from run logs")
+    b.add_argument(
+        "--logs", nargs="+", required=True, type=Path, metavar="DIR", help="run logs or folders"
+    )
+    b.add_argument("--out", required=True, type=Path, metavar="DIR", help="output directory")
+    b.add_argument("--overwrite", action="store_true", help="replace the sets already in --out")
+    b.add_argument(
+        "--exclude-objects",
+        metavar="NAMES|CATALOG",
+        help="refuse logs of these objects: comma-separated names, or a catalog ('test', a "
+        "TOML file) -- keep the objects you evaluate on out of training",
+    )
+    d = BuildConfig()
+    pts = b.add_argument_group("points per segment (docs/data.md)")
+    pts.add_argument("--points-initial-grasp", type=int, default=d.points_initial_grasp)
+    pts.add_argument("--points-stable", type=int, default=d.points_stable)
+    pts.add_argument("--points-held", type=int, default=d.points_held)
+    pts.add_argument("--points-unstable", type=int, default=d.points_unstable)
+    pts.add_argument("--points-adaptation", type=int, default=d.points_adaptation)
+    pts.add_argument("--settle-s", type=float, default=d.settle_s, help="adapt segment tail")
+    b.add_argument("--quiet", action="store_true", help="no progress line")
+    return p
+
+
+def main(argv: Sequence[str] | None = None, *, out: TextIO | None = None) -> int:
+    args = _parser().parse_args(argv)
+    stream = out or sys.stdout
+    cfg = BuildConfig(
+        points_initial_grasp=args.points_initial_grasp,
+        points_stable=args.points_stable,
+        points_held=args.points_held,
+        points_unstable=args.points_unstable,
+        points_adaptation=args.points_adaptation,
+        settle_s=args.settle_s,
+    )
+
+    def progress(done: int, total: int) -> None:
+        if not args.quiet and sys.stderr.isatty():
+            print(f"\r{done}/{total} episodes", end="", file=sys.stderr, flush=True)
+
+    try:
+        card = build_from_logs(
+            args.logs,
+            args.out,
+            cfg,
+            overwrite=args.overwrite,
+            exclude_objects=_exclude(args.exclude_objects),
+            progress=progress,
+        )
+    except (DatasetError, ValueError, OSError) as exc:
+        print(f"agpt-dataset: error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if not args.quiet and sys.stderr.isatty():
+            print(file=sys.stderr)
+    for line in summary_lines(card, args.out):
+        print(line, file=stream)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
