@@ -19,8 +19,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from agpt.hardware.arm_link import ArmLink
-from agpt.hardware.base import ArmPose, Gripper, Pose, TactileSensor
-from agpt.hardware.errors import DeviceDisconnected
+from agpt.hardware.base import ArmPose, Gripper, Pose, TactileFrame, TactileSensor
+from agpt.hardware.errors import DeviceDisconnected, HardwareError
 from agpt.hardware.link import GripperLink, LinkConfig, LinkStats
 
 if TYPE_CHECKING:
@@ -103,6 +103,88 @@ class SimBackend(Backend):
         self.world.connect()
 
 
+class TactileSync:
+    """Phase-locks the control ticks to the tactile board's frames.
+
+    The board samples on its own clock at the control rate; a loop on the PC's clock beside it
+    sits at an arbitrary phase to the frames, and wherever that phase is near a frame's arrival
+    the loop sees a frame twice and skips the next one (every time the two clocks slip past
+    each other, on real hardware for seconds at a time), which doubles one tick's taxel change
+    and zeroes the next. Locked, every tick gets the next frame, ``phase`` of a period after
+    the earliest a frame arrives: late enough that this frame is in whatever the reader thread's
+    jitter, early enough that the next one cannot be.
+
+    The board's microsecond stamps (``t_us``, unwrapped) against the host's receive times give
+    the board->host offset; its running minimum (leaking upwards by ``leak_s`` per tick, so that
+    it follows a drift and recovers from a board reset) is the earliest arrival. Each tick the
+    next deadline moves by ``gain`` of its phase error, at most ``max_step_s``. Off when the
+    board's frame period is not the control period (within 2 %) or no frames come.
+    """
+
+    def __init__(
+        self,
+        phase: float = 0.7,
+        *,
+        gain: float = 0.1,
+        max_step_s: float = 0.0002,
+        leak_s: float = 2e-6,
+    ) -> None:
+        if not 0.0 < phase < 1.0:
+            raise ValueError(f"TactileSync.phase={phase} must be in (0, 1)")
+        self.phase = phase
+        self.gain = gain
+        self.max_step_s = max_step_s
+        self.leak_s = leak_s
+        self.offset_s: float | None = None  # host time - board time, earliest arrival
+        self.frame_period_s: float | None = None  # measured from the board's stamps
+        self.locked = False  # the last correction was within one max_step
+        self.corrections = 0
+        self._last_us: int | None = None
+        self._last_seq = -1
+        self._board_s = 0.0  # the newest frame's stamp, unwrapped, s
+
+    def correction(self, frame: TactileFrame | None, deadline_s: float, period_s: float) -> float:
+        """Real-time. How far to move the next tick's ``deadline_s`` (s, add it)."""
+        if frame is None or frame.seq == self._last_seq:
+            return 0.0
+        if self._last_us is None:
+            self._board_s = frame.t_us * 1e-6
+        else:
+            step = (frame.t_us - self._last_us) & 0xFFFFFFFF
+            frames = (frame.seq - self._last_seq) & 0xFFFF
+            if step >= 0x80000000 or frames == 0 or step > 2_000_000:
+                self._reset()  # the board restarted (or a stall of seconds): start again
+                self._board_s = frame.t_us * 1e-6
+            else:
+                self._board_s += step * 1e-6
+                p = step * 1e-6 / frames
+                fp = self.frame_period_s
+                self.frame_period_s = p if fp is None else fp + 0.05 * (p - fp)
+        self._last_us, self._last_seq = frame.t_us, frame.seq
+        offset = frame.t_s - self._board_s
+        if self.offset_s is None or abs(offset - self.offset_s) > 0.05:
+            self.offset_s = offset
+        else:
+            self.offset_s = min(self.offset_s + self.leak_s, offset)
+        fp = self.frame_period_s
+        if fp is None or abs(fp - period_s) > 0.02 * period_s:
+            self.locked = False
+            return 0.0
+        arrival = self._board_s + self.offset_s  # the earliest this frame could have arrived
+        error = (deadline_s - arrival - self.phase * period_s) % period_s
+        if error > 0.5 * period_s:
+            error -= period_s
+        step_s = max(-self.max_step_s, min(self.max_step_s, -self.gain * error))
+        self.locked = abs(error) <= self.max_step_s
+        self.corrections += 1
+        return step_s
+
+    def _reset(self) -> None:
+        self.offset_s = None
+        self.frame_period_s = None
+        self.locked = False
+
+
 class HardwareBackend(Backend):
     """Real devices, real time: ``advance`` sleeps to the next tick deadline, counting overruns.
 
@@ -110,13 +192,30 @@ class HardwareBackend(Backend):
     controller moves it as on the simulator: ``arm_target`` gives the grasp pose, the grasp pose
     raised by ``lift_mm``, and the grasp pose again to place. With a :class:`FixedArm` it gives
     None (the lab's own arm program moves the arm).
+
+    The tick deadlines are phase-locked to the tactile frames (:class:`TactileSync`) unless
+    ``tactile_sync`` is None; by default the phase comes from the gripper link's configuration
+    (``LinkConfig.tactile_phase``; 0 there turns the lock off).
     """
 
-    def __init__(self, gripper: Gripper, tactile: TactileSensor, arm: ArmPose) -> None:
+    def __init__(
+        self,
+        gripper: Gripper,
+        tactile: TactileSensor,
+        arm: ArmPose,
+        *,
+        tactile_sync: TactileSync | str | None = "auto",
+    ) -> None:
         self.gripper = gripper
         self.tactile = tactile
         self.arm = arm
         self._next: float | None = None
+        if tactile_sync == "auto":
+            link_cfg = getattr(gripper, "config", None)
+            phase = link_cfg.tactile_phase if isinstance(link_cfg, LinkConfig) else 0.7
+            tactile_sync = TactileSync(phase) if phase > 0 else None
+        assert not isinstance(tactile_sync, str), tactile_sync
+        self.sync: TactileSync | None = tactile_sync
         #: What became of the last safe command at close: "sent", "not needed", "port gone".
         self.last_command = ""
         self._closed = False
@@ -129,6 +228,12 @@ class HardwareBackend(Backend):
         if self._next is None:
             self._next = now
         self._next += period_s
+        if self.sync is not None:
+            try:
+                frame = self.tactile.latest()
+            except HardwareError:
+                frame = None  # the controller's next read faults on it
+            self._next += self.sync.correction(frame, self._next, period_s)
         delay = self._next - now
         if delay > 0:
             time.sleep(delay)

@@ -5,7 +5,10 @@ RTU) behind the same contract, so that the control loop never waits for the bus:
 
 * an I/O thread reads the state block once per control period and writes the newest command as
   soon as there is one (a command that arrives while the bus is busy waits for the current
-  transaction, at most one call budget);
+  transaction, at most one call budget). The reads are phased to the control loop: each one
+  starts a round trip (measured, plus ``READ_GUARD_S``) before the tick it is for, so the tick
+  gets a state one round trip old (a few ms) rather than anything up to a period more, and the
+  bus is free for the tick's command;
 * ``read_state()`` returns the newest good state without blocking; ``command()`` hands the
   newest command to the thread and returns at once (newest wins: a command replaced by a newer
   one before the thread got to it is counted in ``stats.superseded``, never dropped silently);
@@ -37,6 +40,9 @@ from typing import Any
 from agpt.hardware.base import Gripper, GripperCommand, GripperState
 from agpt.hardware.errors import DeviceDisconnected, HardwareError
 
+#: A phased read is due this long before the tick on top of its measured round trip.
+READ_GUARD_S = 0.0008
+
 
 class StaleState(HardwareError):
     """The gripper's newest good state is older than the budget allows (the link is down)."""
@@ -57,6 +63,9 @@ class LinkConfig:
     call_budget_ms: float = 130.0
     #: Run the gripper I/O on its own thread (False: one blocking read per tick, the old path).
     io_thread: bool = True
+    #: The control ticks are phase-locked to the tactile frames, this fraction of a period after
+    #: the earliest a frame arrives (agpt.control.backend.TactileSync); 0: free-running ticks.
+    tactile_phase: float = 0.7
 
     def __post_init__(self) -> None:
         if self.miss_budget_ticks < 0 or self.retries < 0:
@@ -64,6 +73,8 @@ class LinkConfig:
         for name in ("stale_ms", "attempt_timeout_ms", "call_budget_ms"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"LinkConfig.{name} must be > 0")
+        if not 0.0 <= self.tactile_phase < 1.0:
+            raise ValueError("LinkConfig.tactile_phase must be in [0, 1) (0: no phase lock)")
 
 
 def load_link_config(path: str | Path | None, **overrides: Any) -> LinkConfig:
@@ -152,6 +163,8 @@ class GripperLink(Gripper):
         self._read_failed = False  # the newest read failed
         self._in_flight = False  # the thread is writing a command
         self._reads_seen = 0  # stats.reads at the previous read_state() call
+        self._tick_t: float | None = None  # time.monotonic() of the newest read_state() call
+        self._rtt_s = 0.004  # a state read's round trip (moving average of the good ones)
         self._miss_run = 0
         self.error: DeviceDisconnected | None = None
         #: Every command handed over, newest last (bounded): (time.monotonic(), command,
@@ -211,6 +224,7 @@ class GripperLink(Gripper):
         """The newest good state; raises when the link is gone (see the module docstring)."""
         if self.error is not None:
             raise self.error
+        self._tick_t = time.monotonic()  # the loop's tick: the thread phases its reads to it
         st = self.stats
         state = self._state
         assert state is not None, "GripperLink.read_state() before connect()"
@@ -271,6 +285,17 @@ class GripperLink(Gripper):
 
     # -- the I/O thread --
 
+    def _next_read(self, previous: float, now: float) -> float:
+        """When the next state read starts: a round trip before the next control tick whose
+        read has not started yet (the ticks predicted from the loop's newest read_state()
+        call); once per period from the previous one while no loop is ticking."""
+        tick, period = self._tick_t, self.tick_s
+        if tick is None or now - tick > 4.0 * period:
+            return max(previous + period, now)
+        lead = min(self._rtt_s + READ_GUARD_S, 0.8 * period)
+        k = int((now + lead - tick) // period) + 1
+        return tick + k * period - lead
+
     def _run(self) -> None:
         drv = self.driver
         st = self.stats
@@ -320,7 +345,6 @@ class GripperLink(Gripper):
                             self._cond.notify_all()
                 now = time.monotonic()
                 if now >= next_read:
-                    next_read = max(next_read + self.tick_s, now)
                     try:
                         state = drv.read_state()
                     except DeviceDisconnected:
@@ -337,6 +361,9 @@ class GripperLink(Gripper):
                         self._state, self._state_t = state, t
                         self._read_failed = False
                         st.reads += 1
+                        rtt = min(time.monotonic() - now, self.tick_s)
+                        self._rtt_s += 0.05 * (rtt - self._rtt_s)
+                    next_read = self._next_read(next_read, time.monotonic())
                     if counters is not None:
                         st.driver_retries = int(counters.get("retries", 0))
                 with self._cond:

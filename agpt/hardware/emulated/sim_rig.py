@@ -13,10 +13,19 @@ each through its own :class:`~agpt.hardware.emulated.faults.FaultInjector`
 (``rig.gripper_faults``, ``rig.tactile_faults``), so the unmodified drivers (``EG2Gripper``,
 ``SerialTactileSensor``) and ``agpt-controller --backend hw`` run against the physics.
 
-MuJoCo's model and data are not thread-safe: the stepping thread and the two emulator threads
+MuJoCo's model and data are not thread-safe: the stepping thread and the emulator threads
 touch the world only while holding ``rig.lock`` (the emulators see the sim devices through small
 locking wrappers). One frame of physics takes well under a millisecond here, so the emulators
 never wait long.
+
+**Timing, as on the simulator path.** The physics is computed up to the present moment whenever a
+device is touched (a Modbus request reads the state and executes a command at the instant it
+arrives, not at the last frame boundary) and at least at every frame boundary (the stepping
+thread). Each tactile frame is handed to the board as the physics samples it and sent once,
+at once (no second clock resampling it). The world's own models of the wires are off where the
+rig has a real one: the tactile transport latency is the pty and the reader thread; a command
+still takes the simulated gripper's ``command_latency_s`` from its arrival on the pty (the pty
+has no wire time; that figure is the write's wire time plus the device's reaction).
 
 **The arm program.** On hardware agpt does not move the arm (``FixedArm``): the lab's arm program
 does. The rig plays it: the gripper starts at the grasp pose (no approach move) with the fingers
@@ -49,14 +58,7 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from agpt.hardware.base import (
-    Gripper,
-    GripperCommand,
-    GripperState,
-    Pose,
-    TactileFrame,
-    TactileSensor,
-)
+from agpt.hardware.base import ArmPose, Gripper, GripperCommand, GripperState, Pose
 from agpt.hardware.emulated.arm_server import ArmLinkServer
 from agpt.hardware.emulated.eg2_4b_slave import EG2FrameSlave
 from agpt.hardware.emulated.faults import FaultConfig, FaultInjector
@@ -72,7 +74,7 @@ from agpt.hardware.profiles import (
 )
 
 if TYPE_CHECKING:
-    from agpt.sim.world import SimTruth, SimWorld
+    from agpt.sim.world import SimArm, SimTruth, SimWorld
 
 #: The arm program's phases, in order.
 PHASES = ("grasp", "lifting", "lifted")
@@ -186,6 +188,7 @@ class _LockedGripper(Gripper):
 
     def read_state(self) -> GripperState:
         with self._rig.lock:
+            self._rig.catch_up()
             return self._inner.read_state()
 
     def _log(self, kind: str, cmd: GripperCommand | None, accepted: bool) -> None:
@@ -194,6 +197,7 @@ class _LockedGripper(Gripper):
 
     def command(self, opening: int, speed: int, force: int) -> GripperCommand:
         with self._rig.lock:
+            self._rig.catch_up()
             try:
                 cmd = self._inner.command(opening, speed, force)
             except HardwareError:
@@ -204,54 +208,49 @@ class _LockedGripper(Gripper):
 
     def stop(self) -> None:
         with self._rig.lock:
+            self._rig.catch_up()
             self._inner.stop()
             self._log("stop", None, True)
 
     def clear_error(self) -> None:
         with self._rig.lock:
+            self._rig.catch_up()
             self._inner.clear_error()
             self._log("clear_error", None, True)
 
 
-class _LockedTactile(TactileSensor):
-    """The simulated pads as the board emulator sees them: read under the lock, counts copied
-    (the board encodes them after the lock is released)."""
+class _CatchUpArm(ArmPose):
+    """The simulated arm as the arm link's server sees it (the server holds the rig's lock):
+    the physics is brought up to the present before every call, so a target starts, and a pose
+    is read, at the instant the line arrives."""
 
-    def __init__(self, rig: SimRig, inner: TactileSensor) -> None:
+    def __init__(self, rig: SimRig, inner: SimArm) -> None:
         self._rig = rig
         self._inner = inner
-        self.n_taxels = inner.n_taxels
-        self.rate_hz = inner.rate_hz
 
-    def connect(self) -> None:
-        pass
+    def read_pose(self) -> Pose:
+        self._rig.catch_up()
+        return self._inner.read_pose()
 
-    def disconnect(self) -> None:
-        pass
+    def is_moving(self) -> bool:
+        self._rig.catch_up()
+        return self._inner.is_moving()
 
-    def latest(self) -> TactileFrame | None:
-        with self._rig.lock:
-            f = self._inner.latest()
-            if f is None:
-                return None
-            return TactileFrame(seq=f.seq, t_us=f.t_us, counts=f.counts.copy(), t_s=f.t_s)
-
-    def drain(self) -> list[TactileFrame]:
-        with self._rig.lock:
-            return [
-                TactileFrame(seq=f.seq, t_us=f.t_us, counts=f.counts.copy(), t_s=f.t_s)
-                for f in self._inner.drain()
-            ]
+    def move_to(self, target: Pose, speed_m_s: float) -> None:
+        self._rig.catch_up()
+        self._inner.move_to(target, speed_m_s)
 
 
 def make_world(config: RigConfig) -> SimWorld:
     """The rig's world: the object on the table, the gripper open at the grasp pose."""
     from agpt.sim.catalog import find_object
-    from agpt.sim.world import SimWorld
+    from agpt.sim.world import SimWorld, TactileConfig
 
     obj = find_object(config.objects, config.object_name)
     approach_mm = config.approach_mm if config.arm == "link" else 0.0
-    return SimWorld(obj, seed=config.seed, approach_mm=approach_mm)
+    # The pty and the host's reader thread are the tactile link: no modelled wire on top.
+    tactile = TactileConfig(rate_hz=config.rate_hz, transport_latency_s=0.0)
+    return SimWorld(obj, seed=config.seed, approach_mm=approach_mm, tactile=tactile)
 
 
 class SimRig:
@@ -294,7 +293,10 @@ class SimRig:
         self._z0 = float(self.world.arm.read_pose().position_m[2])
         self.world.connect()
         self.gripper = _LockedGripper(self, self.world.gripper)
-        self.tactile = _LockedTactile(self, self.world.tactile)
+        #: The physics' clock: sim time = time.monotonic() - _t0 - _skipped_s (from start()).
+        self._t0: float | None = None
+        self._skipped_s = 0.0
+        self.world.on_frame.append(self._on_world_frame)
         self.slave: EG2ModbusSlave | EG2FrameSlave
         if isinstance(cfg.profile, FramedGripperProfile):
             self.slave = EG2FrameSlave(
@@ -315,8 +317,9 @@ class SimRig:
         else:
             raise ValueError(f"no emulated device for profile {cfg.profile.name!r}")
         try:
+            # Clocked by the physics: every frame the simulator samples is sent once, at once.
             self.board = TactileBoardEmulator(
-                self.tactile, rate_hz=cfg.rate_hz, injector=self.tactile_faults
+                None, rate_hz=cfg.rate_hz, injector=self.tactile_faults
             )
         except BaseException:
             self.slave.close()
@@ -324,7 +327,7 @@ class SimRig:
         self.arm_server: ArmLinkServer | None = None
         if cfg.arm == "link":
             self.arm_server = ArmLinkServer(
-                self.world.arm,
+                _CatchUpArm(self, self.world.arm),
                 self.world.grasp_pose,
                 lock=self.lock,
                 rate_hz=cfg.rate_hz,
@@ -369,6 +372,8 @@ class SimRig:
         if self._thread is None:
             self._event("start", f"{self.config.object_name}, {self.object_width_mm:g} mm")
             self._stop.clear()
+            with self.lock:
+                self._t0 = time.monotonic() - self.world.t_s
             self._thread = threading.Thread(target=self._run, name="sim-rig", daemon=True)
             self._thread.start()
             self.slave.start()
@@ -408,32 +413,52 @@ class SimRig:
         self.events.append(RigEvent(time.monotonic(), self.world.t_s, name, detail))
 
     def _run(self) -> None:
-        cfg = self.config
-        period = 1.0 / cfg.rate_hz
-        t0 = time.monotonic()
-        k = 0
+        """Wake at every frame boundary and bring the physics up to the present (the devices'
+        own calls do the same whenever they touch the world)."""
+        period = self.world.frame_dt_s
         while not self._stop.is_set():
-            due = t0 + (k + 1) * period
+            assert self._t0 is not None
+            due = self._t0 + self._skipped_s + (self.world.frame_index + 1) * period
             wait = due - time.monotonic()
             if wait > 0 and self._stop.wait(wait):
                 return
-            lag = time.monotonic() - due
-            self.max_lag_s = max(self.max_lag_s, lag)
-            if lag > cfg.max_lag_s:
-                skip = int(lag / period)
-                t0 += skip * period
-                self.frames_skipped += skip
-            try:
-                with self.lock:
-                    self.world.tick()
-                    self._arm_program()
-                    self._track_held_mass()
-            except Exception as exc:  # the emulators keep answering; the error is reported
-                self.error = exc
-                self._event("error", f"{type(exc).__name__}: {exc}")
+            self.max_lag_s = max(self.max_lag_s, time.monotonic() - due)
+            with self.lock:
+                self.catch_up()
+            if self.error is not None:
                 return
-            k += 1
-            self.frames = k
+
+    def catch_up(self) -> None:
+        """Advance the physics to the present moment (call with ``lock`` held): whole frames
+        first (their callbacks run between them: the tactile frame, the arm program), then the
+        physics steps of the frame in progress. Behind real time by more than ``max_lag_s``
+        (the host stalled): skip ahead, counted in ``frames_skipped``, instead of a burst."""
+        if self._t0 is None or self.error is not None or self._stop.is_set():
+            return
+        w = self.world
+        target = time.monotonic() - self._t0 - self._skipped_s
+        lag = target - w.t_s
+        if lag > self.config.max_lag_s:
+            skip = int(lag / w.frame_dt_s)
+            self._skipped_s += skip * w.frame_dt_s
+            self.frames_skipped += skip
+            target -= skip * w.frame_dt_s
+        try:
+            while (w.frame_index + 1) * w.frame_dt_s <= target + 1e-9:
+                w.tick()
+            w.step_until(target)
+        except Exception as exc:  # the emulators keep answering; the error is reported
+            self.error = exc
+            self._event("error", f"{type(exc).__name__}: {exc}")
+
+    def _on_world_frame(self, w: SimWorld) -> None:
+        """After every frame of physics (lock held): send the tactile frame, play the arm
+        program, keep the held mass."""
+        self.frames = w.frame_index
+        for f in w.tactile.drain():
+            self.board.push(f.counts.copy(), f.t_us)
+        self._arm_program()
+        self._track_held_mass()
 
     def _track_held_mass(self) -> None:
         if self.phase == "grasp":
