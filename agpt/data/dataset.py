@@ -65,6 +65,7 @@ from agpt.data.schema import (
     make_schema,
 )
 from agpt.demo.labels import (
+    MARKS_SIDECAR,
     SEGMENTING,
     SETTLE_S,
     Mark,
@@ -640,9 +641,6 @@ def _outcome(operator: str, info: dict[str, Any]) -> str:
 
 
 # -- run logs (agpt-dataset build) ---------------------------------------------------------------
-#: Sidecar of a log: marks appended as they are made (agpt-teleop), for a recording whose
-#: meta.json was never finished (kill -9); meta.json's episode entries win where they have marks.
-MARKS_SIDECAR = "marks.jsonl"
 
 
 def find_logs(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
@@ -680,21 +678,20 @@ def read_marks(path: Path, meta: Mapping[str, Any]) -> dict[int, list[Mark]]:
                 raise DatasetError(f"log {path}: episode {e['episode_index']}: {exc}") from exc
     side = path / MARKS_SIDECAR
     if side.is_file():
-        late: dict[int, list[Mark]] = defaultdict(list)
-        for k, line in enumerate(side.read_text(encoding="utf-8").splitlines(), start=1):
+        # One line per change: {"episode_index": e, "marks": [...]}; the last line of an
+        # episode is its marks (a crash may have cut the very last line short).
+        late: dict[int, list[Mark]] = {}
+        lines = side.read_text(encoding="utf-8").splitlines()
+        for k, line in enumerate(lines, start=1):
             if not line.strip():
                 continue
             try:
                 d = json.loads(line)
-                ep = int(d.pop("episode_index"))
-                mark = Mark.from_json(d)
+                late[int(d["episode_index"])] = marks_from_json(d["marks"])
             except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-                if k == len(side.read_text(encoding="utf-8").splitlines()):
-                    continue  # a line cut short by a crash
+                if k == len(lines):
+                    continue
                 raise DatasetError(f"{side}: line {k}: {exc}") from exc
-            if d.get("undone"):
-                continue
-            late[ep].append(mark)
         for ep, marks in late.items():
             out.setdefault(ep, marks)
     return out

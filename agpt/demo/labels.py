@@ -65,6 +65,10 @@ SEGMENTING = ("stable", "slipped", "disturb_start", "disturb_end", "lifted", "un
 #: How long after a disturbance ends its adapt segment goes on (the settle of the protocol).
 SETTLE_S = 0.3
 SEGMENT_ORDER = ("grasp", "hold", "adapt", "drop")
+#: A log's sidecar: one JSON line ``{"episode_index": e, "marks": [...]}`` per change, written as
+#: the marks are made (agpt-teleop), so a recording whose meta.json never got its episode entry
+#: (kill -9) keeps them; meta.json's episode entries win where they have marks.
+MARKS_SIDECAR = "marks.jsonl"
 LABEL_NAMES = tuple(c.name for c in LABEL_COLUMNS)
 
 
