@@ -71,7 +71,7 @@ class ControllerConfig:
     grip_mode: GripMode = _f("force", doc="force: grip-force law in HOLD/ADAPT; opening: paper")  # noqa: RUF009
     grip_min_n: float = _f(0.2, 0.0, 100.0, "the hold never presses less than this")
     grip_max_n: float = _f(20.0, 0.0, 1000.0, "... nor more than this")
-    load_shift_min_mm: float = _f(0.05, 1e-4, 10.0, "load shift below this is noise (ratio)")
+    load_shift_min_mm: float = _f(0.1, 1e-4, 10.0, "load shift below this is noise (ratio)")
     slip_boost: float = _f(0.35, 0.0, 10.0, "grip/load ratio and floor rise per slip")
     lift_boost: float = _f(0.25, 0.0, 10.0, "the lift adds this fraction to the initial grasp")
     # The dforce_n policy trained on the shipped demonstrations predicts no better than zero
@@ -80,10 +80,19 @@ class ControllerConfig:
     policy_in_adapt: bool = _f(False, doc="ADAPT follows a dforce_n policy's grip upwards")
     adapt_gain: float = _f(1.0, 0.0, 100.0, "ADAPT, still unstable: level rises this x per s")
     trend_window_s: float = _f(4.0, 0.1, 60.0, "two slips this close give the load's trend")
-    # Gross slip on the pads reads as taxel changes far above the noise (threshold set from one
-    # mouthwash pour's log: docs/controller.md, "Grip").
-    slip_ds_counts: float = _f(70.0, 1.0, 1e6, "force mode: a taxel change above this = slip")
-    slip_ds_rel: float = _f(0.05, 0.0, 10.0, "... plus this x the largest taxel reading")
+    trend_min_s: float = _f(0.5, 0.0, 60.0, "... and at least this far apart (one slip's ticks)")
+    # Gross slip shakes the skin: frame-to-frame taxel changes far above what a still grasp
+    # shows. The statistic is the mean over taxels of the squared change over its still
+    # variance: the readout noise (measured on the calibration frames) plus slip_rel_noise of
+    # the taxel's reading. About 1 while still (docs/controller.md, "Grip").
+    slip_stat: float = _f(6.0, 1.0, 1e6, "force mode: slip statistic above this = a slip")
+    slip_rel_noise: float = _f(0.02, 0.0, 1.0, "... a still loaded taxel varies this much")
+    # A violent slip (an impulse, a tug) shakes the skin far harder than a creeping one: the
+    # step grows with the square root of the statistic over slip_stat_severe (about the slip
+    # speed), up to slip_severity_max times, as a transient that fades once still.
+    slip_stat_severe: float = _f(200.0, 1.0, 1e9, "... above this the step grows (sqrt)")
+    slip_severity_max: float = _f(4.0, 1.0, 100.0, "... up to this x the ordinary step")
+    transient_tau_s: float = _f(0.5, 0.01, 60.0, "... and fades with this time constant")
     slip_blank_s: float = _f(0.1, 0.0, 10.0, "... not within this of the grip's own step")
     adapt_rise_max: float = _f(1.5, 1.0, 100.0, "... up to this x the level ADAPT began at")
     margin_deadband: float = _f(
@@ -94,11 +103,14 @@ class ControllerConfig:
     relax_floor: float = _f(0.75, 0.0, 1.0, "... to no less than this x the first hold's force")
     grip_rise_n_s: float = _f(2.0, 0.01, 1000.0, "the grip force rises no faster than this")
     grip_fall_n_s: float = _f(1.0, 0.01, 1000.0, "... and falls no faster than this")
-    knee_start_n: float = _f(0.3, 0.0, 100.0, "compliance is measured from this force up")
-    knee_step_n: float = _f(0.15, 0.01, 10.0, "compliance measured over force steps of this")
-    knee_ratio: float = _f(2.0, 1.0, 100.0, "a step this x as compliant as the first = knee")
-    knee_steps: int = _f(1, 1, 100, "... this many steps in a row")
-    knee_min_units: float = _f(2.0, 0.0, 1000.0, "... and at least this opening travel")
+    knee_start_n: float = _f(0.3, 0.0, 100.0, "the force-squeeze curve is taken from this up")
+    knee_step_n: float = _f(0.04, 0.001, 10.0, "... a point each time the force rises this much")
+    knee_min_points: int = _f(6, 3, 1000, "the limit-load fit needs this many points ...")
+    knee_min_span_n: float = _f(0.25, 0.0, 100.0, "... over this force span")
+    knee_min_units: float = _f(6.0, 0.0, 1000.0, "... and this much squeeze (opening units)")
+    knee_min_t: float = _f(4.0, 0.0, 100.0, "... its bend this many standard errors out")
+    knee_reach: float = _f(1.6, 1.0, 100.0, "... and its vertex within this x the force")
+    knee_margin: float = _f(0.9, 0.1, 1.0, "the force stays below this x the fitted limit load")
     press_lead_units: float = _f(15.0, 1.0, 1000.0, "force mode: opening target this far inside")
     open_tolerance_units: float = _f(
         20.0, 0.0, 1000.0, "release: open within this of the pre-grasp opening = let go"

@@ -11,15 +11,14 @@ force, a little above the slip ratio, and adds a step of grip within about 70 ms
   shift it carries give a grip/load ratio; from then on the force set-point is that ratio times
   the shift, never below the first hold's force. The learned initial grasp sets the margin, the
   ratio keeps it as water flows in.
-* **Slip reaction.** Each time the stability estimator calls the grasp unstable (debounced: the
-  state machine enters ADAPT, or a new unstable run starts while adapting) the ratio and the
-  floor rise by ``slip_boost``.
+* **Slip reaction.** Each slip (the skin's slip statistic, computed by the loop, or the
+  stability estimator's debounced call) steps the level, the ratio and the floor up by
+  ``slip_boost`` at once; a violent slip adds a transient that fades once the skin is still.
 * **Crush from what the sensors show, one rule for every object.** A thin wall softens before it
-  dents, so the opening given up per newton grows as the force nears the limit load. The law
-  measures that compliance along the way, in steps of ``knee_step_n``; the first step in the
-  hold is the reference, and a step ``knee_ratio`` times as compliant (and at least
-  ``knee_min_units`` of travel) is the knee: the force is capped where it was found. A rigid
-  object never shows it, so its cap is the gripper's own.
+  dents: its force against squeeze bends over to the limit load. The law fits a parabola through
+  the (squeeze, force) points it sees on the way up, and caps the force at ``knee_margin`` of
+  the parabola's vertex once the bend is clear. A rigid object's curve stays straight, so its
+  cap is the gripper's own.
 
 The force set-point is sent with an opening a little inside the measured one, so the motor
 presses with the set force (the position servo saturates at the force limit) and the force
@@ -30,6 +29,8 @@ Real-time: :meth:`GripLaw.update` runs every tick and allocates nothing.
 """
 
 from __future__ import annotations
+
+import math
 
 from agpt.control.config import ControllerConfig
 from agpt.hardware.base import UNITS_MAX
@@ -54,16 +55,23 @@ class GripLaw:
         self.cap_n = self.max_force_n  # the knee, once found
         self.knee_found = False
         self.slips = 0
-        self._anchor_opening = -1.0
-        self._anchor_force_n = 0.0
-        self._ref_units_per_n = -1.0  # reference compliance (median of the first steps)
-        self._first = [0.0, 0.0, 0.0]
-        self._n_first = 0
-        self._soft_steps = 0
+        self._anchor_opening = -1.0  # the opening at the first point (x = 0)
+        self._last_point_n = 0.0  # the force of the last point taken
+        # Least-squares sums for F = c0 + c1 x + c2 x^2 over the points (x = squeeze, units).
+        self._sx = [0.0, 0.0, 0.0, 0.0, 0.0]  # sum x^0..x^4
+        self._sxf = [0.0, 0.0, 0.0]  # sum x^0..x^2 times F
+        self._sff = 0.0  # sum F^2
+        self._n_points = 0
+        self._f_min_n = 0.0
+        self._x_max = 0.0
+        self.limit_n = float("inf")  # the estimated limit load (the fit's vertex)
+        self._proven_n = 0.0  # the highest force the wall has carried so far
+        self._knee_hold = 0  # ticks the knee watch waits out after a slip
         self._quiet_ticks = 0
         self._may_relax = True  # until the first slip
         self._adapt_entry_n = 0.0
         self.trend_n_s = 0.0  # the load's growth as successive slips showed it (N/s)
+        self.transient_n = 0.0  # a violent slip's extra grip, fading once the skin is still
         self._last_slip_t_s: float | None = None
         self._last_slip_n = 0.0
         self._relax_after = self.cfg.ticks(self.cfg.relax_after_s)
@@ -87,15 +95,37 @@ class GripLaw:
         self.floor_n = max(c.relax_floor * self.level_n, c.grip_min_n)
         self.ratio_floor_n_per_mm = c.relax_floor * self.ratio_n_per_mm
 
-    def slip(self, force_n: float, shift_mm: float, t_s: float = 0.0) -> None:
-        """Real-time. A debounced instability: a step of grip at once (the catch-up people make
-        about 70 ms after a slip), and the slip calibrates what the load needs: the grip/load
-        ratio becomes the new level over the present shift, and the level does not ease below
-        ``slip_boost`` over the force that slipped."""
+    def slip(
+        self,
+        force_n: float,
+        shift_mm: float,
+        t_s: float = 0.0,
+        severity: float = 1.0,
+        continuing: bool = False,
+    ) -> None:
+        """Real-time. A slip: a step of grip at once (the catch-up people make about 70 ms
+        after a slip), and the slip calibrates what the load needs: the grip/load ratio becomes
+        the new level over the present shift, and the level does not ease below ``slip_boost``
+        over the force that slipped. ``severity`` > 1 (a violent slip: a tug, an impulse) adds
+        ``(severity - 1) x slip_boost`` more as a transient that fades over
+        ``transient_tau_s`` once the skin is still: the load that tore the grip is passing, the
+        steady load needs only the ordinary step. ``continuing``: the same slip still shaking
+        the skin after the step; only the transient may grow."""
         c = self.cfg
+        if continuing:
+            self._knee_hold = c.ticks(c.slip_blank_s)
+            base = self.level_n / (1.0 + c.slip_boost)
+            self.transient_n = max(self.transient_n, max(severity - 1.0, 0.0) * c.slip_boost * base)
+            self._jump(self.level_n + self.transient_n)
+            return
         slipped = max(force_n, c.grip_min_n)
-        self.level_n = min(max(self.force_n, slipped) * (1.0 + c.slip_boost), self.cap_n)
-        self.force_n = min(max(self.force_n, self.level_n), self.cap_n, c.grip_max_n)
+        # The step builds on the steady grip: a transient still on from an earlier tug is not
+        # what the load needs.
+        base = max(self.force_n - self.transient_n, slipped)
+        self.level_n = min(base * (1.0 + c.slip_boost), self.cap_n)
+        extra = max(severity - 1.0, 0.0) * c.slip_boost * base
+        self.transient_n = max(self.transient_n, extra)
+        self._jump(self.level_n + self.transient_n)
         # A slip only ever raises what the load is known to need.
         self.floor_n = max(self.floor_n, min(slipped * (1.0 + c.slip_boost), self.cap_n))
         self.ratio_n_per_mm = max(
@@ -107,15 +137,32 @@ class GripLaw:
         )
         # Two slips at a rising force a few seconds apart: the load is growing (water flowing
         # in) at about that rate; the level follows the trend from now on (see update()).
-        if self._last_slip_t_s is not None and 0.0 < t_s - self._last_slip_t_s <= c.trend_window_s:
+        if (
+            self._last_slip_t_s is not None
+            and c.trend_min_s <= t_s - self._last_slip_t_s <= c.trend_window_s
+        ):
             rate = (slipped - self._last_slip_n) / (t_s - self._last_slip_t_s)
             self.trend_n_s = max(self.trend_n_s, rate * (1.0 + c.slip_boost)) if rate > 0 else 0.0
         self._last_slip_t_s, self._last_slip_n = t_s, slipped
         self.slips += 1
         self._quiet_ticks = 0
+        # The object moves in the fingers while it slips: the opening's change over the next
+        # moments is no wall compliance: the knee watch waits it out.
+        self._knee_hold = self.cfg.ticks(self.cfg.slip_blank_s)
         # The slip showed what the load needs: no more easing (while water flows in, easing
         # and slipping would take turns until the object goes).
         self._may_relax = False
+
+    def _jump(self, want_n: float) -> None:
+        """Real-time. Raise the set-point at once towards ``want_n``. On a wall whose squeeze
+        shows (a compliant object), only up to the highest force it has already carried: the
+        rest comes at the rate limit, so that the limit-load fit sees the curve bend before the
+        grip gets there (a 35 % step on a paperboard can is past its limit load)."""
+        c = self.cfg
+        want = min(want_n, self.cap_n, c.grip_max_n)
+        if self._x_max >= c.knee_min_units:
+            want = min(want, max(self.force_n, self._proven_n))
+        self.force_n = max(self.force_n, want)
 
     def enter_adapt(self) -> None:
         """Real-time. ADAPT begins: its rise is bounded from the level it starts at."""
@@ -137,11 +184,18 @@ class GripLaw:
         self.level_n = min(max(self.level_n, target_n, self.floor_n), self.cap_n)
 
     def update(
-        self, opening: float, force_n: float, shift_mm: float, *, relax: bool = False
+        self,
+        opening: float,
+        force_n: float,
+        shift_mm: float,
+        *,
+        relax: bool = False,
+        still: bool = True,
     ) -> float:
         """Real-time. Observe the measured opening, force and load shift; the new set-point (N).
         ``relax``: the grasp is stable; after ``relax_after_s`` of it the level eases towards
-        the least force that holds (``relax_rate`` per second, never below the floor)."""
+        the least force that holds (``relax_rate`` per second, never below the floor).
+        ``still``: the skin shows no slip this tick; a violent slip's transient fades."""
         c = self.cfg
         self._watch_knee(opening, force_n)
         self._quiet_ticks = self._quiet_ticks + 1 if relax and self._may_relax else 0
@@ -155,7 +209,13 @@ class GripLaw:
             # A trend fades once no slip has renewed it for trend_window_s.
             self.trend_n_s *= 1.0 - c.period_s / c.trend_window_s
         self.level_n = min(self.level_n, self.cap_n)
-        want = min(max(self.level_n, self.ratio_n_per_mm * shift_mm), self.cap_n, c.grip_max_n)
+        if still:
+            self.transient_n *= 1.0 - c.period_s / c.transient_tau_s
+        want = min(
+            max(self.level_n + self.transient_n, self.ratio_n_per_mm * shift_mm),
+            self.cap_n,
+            c.grip_max_n,
+        )
         # Rate-limited: a slipping object throws the centroid about, and a wall's knee can only
         # be seen on a force that rises no faster than the compliance can be measured.
         up, down = c.grip_rise_n_s * c.period_s, c.grip_fall_n_s * c.period_s
@@ -177,36 +237,74 @@ class GripLaw:
         return int(min(UNITS_MAX, max(1, -int(-u // 1))))
 
     def _watch_knee(self, opening: float, force_n: float) -> None:
-        """Real-time. Compliance over each new force step above the highest force seen so far:
-        the wall is elastic up to its limit load, so the opening at a force is the same on the
-        way up and down, and the highest point is a clean anchor whatever the force does in
-        between (it wavers with the load estimate). The reference is the median of the first
-        three steps (one measured while the fingers still moved, or across a slip's step, is
-        off either way); the knee is ``knee_steps`` steps in a row ``knee_ratio`` times as
-        compliant."""
+        """Real-time. The wall's limit load from its force-squeeze curve. Near a smooth maximum
+        every curve is a parabola (F = P - a (x_p - x)^2, the stiffness falls to zero there:
+        the idea of Southwell's plot for buckling loads), so a least-squares parabola through
+        the points (squeeze x, force F) taken on the way up has its vertex at the limit load
+        ``limit_n``. A point is taken each time the force passes the last one by
+        ``knee_step_n``, from ``knee_start_n`` up; the fit counts once it has
+        ``knee_min_points`` points over ``knee_min_span_n`` and ``knee_min_units`` of squeeze,
+        its bend stands ``knee_min_t``
+        standard errors out of the scatter and the vertex lies within ``knee_reach`` times the
+        present force; the force is then capped at ``knee_margin`` of the vertex, refined with
+        every point. A rigid object's curve stays straight: no cap."""
         c = self.cfg
+        self._proven_n = max(self._proven_n, force_n)
+        if self._knee_hold > 0:
+            self._knee_hold -= 1
+            return
+        if force_n < c.knee_start_n:
+            return  # still the touch: the fingers' own motion, not the wall's give
         if self._anchor_opening < 0.0:
-            if force_n < c.knee_start_n:
-                return  # still the touch: the fingers' own motion, not the wall's give
-            self._anchor_opening, self._anchor_force_n = opening, force_n
+            self._anchor_opening = opening
+            self._f_min_n = force_n
+        elif force_n < self._last_point_n + c.knee_step_n:
             return
-        df = force_n - self._anchor_force_n
-        if df < c.knee_step_n:
+        self._last_point_n = force_n
+        x = self._anchor_opening - opening
+        if x < 0.0:
+            return  # the fingers opened: no new squeeze
+        sx, sxf = self._sx, self._sxf
+        p = 1.0
+        for k in range(5):
+            sx[k] += p
+            if k < 3:
+                sxf[k] += p * force_n
+            p *= x
+        self._sff += force_n * force_n
+        self._n_points += 1
+        self._x_max = max(self._x_max, x)
+        if (
+            self._n_points < c.knee_min_points
+            or force_n - self._f_min_n < c.knee_min_span_n
+            or self._x_max < c.knee_min_units
+        ):
+            return  # too few points, or too little squeeze to see a bend in whole units
+        # Normal equations (3x3, symmetric) by Cramer's rule.
+        a0, a1, a2, a3, a4 = sx
+        b0, b1, b2 = sxf
+        det = a0 * (a2 * a4 - a3 * a3) - a1 * (a1 * a4 - a3 * a2) + a2 * (a1 * a3 - a2 * a2)
+        if abs(det) < 1e-9:
             return
-        travel = self._anchor_opening - opening  # opening given up over the step (units)
-        units_per_n = max(travel, 0.0) / df
-        self._anchor_opening, self._anchor_force_n = opening, force_n
-        if self._n_first < 3:
-            self._first[self._n_first] = units_per_n
-            self._n_first += 1
-            if self._n_first == 3:
-                a, b, m = self._first
-                self._ref_units_per_n = max(a + b + m - min(a, b, m) - max(a, b, m), 1e-3)
+        c0 = (b0 * (a2 * a4 - a3 * a3) - a1 * (b1 * a4 - a3 * b2) + a2 * (b1 * a3 - a2 * b2)) / det
+        c1 = (a0 * (b1 * a4 - b2 * a3) - b0 * (a1 * a4 - a3 * a2) + a2 * (a1 * b2 - b1 * a2)) / det
+        c2 = (a0 * (a2 * b2 - a3 * b1) - a1 * (a1 * b2 - a2 * b1) + b0 * (a1 * a3 - a2 * a2)) / det
+        if c2 >= 0.0 or c1 <= 0.0:
+            return  # straight (rigid) or stiffening: no limit in sight
+        # The bend must stand out of the scatter (the opening is read in whole units): the
+        # curvature's t statistic, from the residuals and the normal matrix's inverse.
+        n = self._n_points
+        rss = max(self._sff - (c0 * b0 + c1 * b1 + c2 * b2), 0.0)
+        var_c2 = rss / (n - 3) * (a0 * a2 - a1 * a1) / det if n > 3 else math.inf
+        if c2 * c2 < c.knee_min_t**2 * max(var_c2, 1e-18):
             return
-        soft = travel >= c.knee_min_units and units_per_n >= c.knee_ratio * self._ref_units_per_n
-        self._soft_steps = self._soft_steps + 1 if soft else 0
-        if not self.knee_found and self._soft_steps >= c.knee_steps:
-            self.knee_found = True
-            self.cap_n = force_n
-            self.floor_n = min(self.floor_n, self.cap_n)
-            self.level_n = min(self.level_n, self.cap_n)
+        limit = c0 - c1 * c1 / (4.0 * c2)
+        if limit > c.knee_reach * force_n:
+            return  # too far beyond the data to trust the parabola
+        # Each new point refines the estimate: the cap follows it (never below the force the
+        # wall has already carried).
+        self.limit_n = limit
+        self.cap_n = min(max(c.knee_margin * limit, force_n), self.max_force_n)
+        self.knee_found = True
+        self.floor_n = min(self.floor_n, self.cap_n)
+        self.level_n = min(self.level_n, self.cap_n)

@@ -449,6 +449,13 @@ def _fmt(x: Any, nd: int = 2, unit: str = "") -> str:
     return f"{x}{unit}"
 
 
+def _within_limit(r: dict[str, Any]) -> bool:
+    """The run's load stayed within what two pads hold at the object's force cap."""
+    if r["protocol"] == "table1":
+        return float(r["full_g"]) <= float(r["limit_g"]) + 1e-6
+    return bool(r.get("below_limit"))
+
+
 def economy(runs: list[dict[str, Any]], controller: str) -> dict[str, Any]:
     """Grip economy and recovery of one controller over the pour and the suite runs (below the
     limit): mean and worst per-object grip / minimum, mean excess force (N), and how many of
@@ -463,7 +470,10 @@ def economy(runs: list[dict[str, Any]], controller: str) -> dict[str, Any]:
         if r.get("mean_force_ratio") is not None:
             per_obj.setdefault(r["object"], []).append(float(r["mean_force_ratio"]))
     obj_means = {o: float(np.mean(v)) for o, v in per_obj.items()}
-    entered = [r for r in rs if r.get("entered_adapt")]
+    # Recovery counts the runs whose load stayed within the physical limit: a pour past what the
+    # pads hold at the object's force cap (full > limit) ends in a drop whatever the controller
+    # does, so it has no "after the pour" to recover in.
+    entered = [r for r in rs if r.get("entered_adapt") and _within_limit(r)]
     return {
         "runs": len(rs),
         "mean_force_ratio": _rnd(_mean(obj_means.values())),
@@ -516,7 +526,8 @@ def _economy_lines(runs: list[dict[str, Any]], ctrls: list[str]) -> list[str]:
         "Over the pour runs and the suite runs below the limit: grip / minimum = mean normal force "
         "over the minimum that holds (load / 2μ), averaged per object, then over objects; excess "
         "= mean (grip − minimum) in N over all runs; recovery = runs that came back from ADAPT to "
-        "HOLD / runs that entered ADAPT."
+        "HOLD / runs that entered ADAPT, over the runs whose load stayed within the physical limit "
+        "(a pour past it ends in a drop whatever the controller does)."
     )
     lines.append("")
     head = ["controller", "grip / minimum (mean)", "worst object", "excess N", "ADAPT → HOLD"]

@@ -50,3 +50,34 @@ def test_milk_bottle_adaptation_holds_more_water() -> None:
     # Poured past what 2 pads hold under the crush force, both slip out in the end; the force
     # spike as the bottle leaves the pads is not a crush (the evaluation's reading of sim truth).
     assert outcome_hold == outcome_adapt == "dropped", (outcome_hold, outcome_adapt)
+
+
+def test_a_tug_is_caught_by_the_skin_within_the_human_reaction_time() -> None:
+    """A 0.15 s tug of twice the wine bottle's weight: the slip statistic (taxel changes over
+    their still variance) calls the slip within a few ticks, the grip steps up by how hard the
+    skin shakes, and the bottle is kept; while it is held still the statistic stays near 1."""
+    from agpt.control.backend import SimBackend
+    from agpt.control.loop import Controller
+    from agpt.control.states import State
+    from agpt.eval.suite import case_disturbance, cases_by_name
+    from agpt.sim.catalog import load_builtin_objects
+    from agpt.sim.world import SimWorld
+
+    engine = load_engine()
+    if engine.stability.is_placeholder:
+        pytest.skip("models/ holds placeholders: closed-loop behaviour needs trained models")
+    obj = load_builtin_objects("test")["wine_bottle"]
+    tug, _ = case_disturbance(cases_by_name(["pull_impulse_2w"])[0], obj)
+    world = SimWorld(obj, seed=0, approach_mm=10.0)
+    ctrl = Controller(SimBackend(world, (tug,)), engine, ControllerConfig(), object_width_mm=48.0)
+    stats: list[tuple[float, float, str]] = []
+    ctrl.on_tick.append(lambda c: stats.append((c.backend.now_s(), c.slip_stat, c.state.name)))
+    summary = ctrl.run(6.0)
+    assert summary.outcome == "holding", summary
+    assert not world.truth().dropped
+    t_hold = next(t for t, _, st in stats if st == State.HOLD.name)
+    still = [x for t, x, st in stats if st == State.HOLD.name and t < t_hold + 0.45]
+    assert 0.2 < sorted(still)[len(still) // 2] < 3.0, still
+    onset = t_hold + 0.5  # the suite's onset after the first hold
+    caught = [t for t, x, _ in stats if t >= onset and x > ControllerConfig().slip_stat]
+    assert caught and caught[0] - onset <= 0.075, caught[:3]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from agpt.control.config import ControllerConfig
@@ -110,58 +112,97 @@ def test_two_slips_at_a_rising_force_give_the_load_trend() -> None:
     assert law.trend_n_s < 0.5 * (1.0 + FLAT.slip_boost)
 
 
-def _squeeze(law: GripLaw, steps: list[float], step_n: float) -> float:
-    """Raise the measured force in steps of ``step_n``; each step gives up ``steps[i]`` units."""
-    opening, force = 800.0, FLAT.knee_start_n
-    law.update(opening, force, 0.0)  # the anchor at knee_start_n
-    for travel in steps:
-        force += step_n
+def _wall_opening(force_n: float, limit_n: float, k0_n_per_mm: float) -> float:
+    """The opening (device units, whole) at a grip force on a thin wall that softens to its
+    limit load as the simulator's does (F = P (2u - u^2), skins of 10 N/mm in series)."""
+    u = 1.0 - math.sqrt(max(1.0 - force_n / limit_n, 0.0))
+    squeeze_mm = u * 2.0 * limit_n / k0_n_per_mm + force_n / 10.0
+    return float(round(800.0 - squeeze_mm * 1000.0 / 70.0))
+
+
+@pytest.mark.parametrize(("limit_n", "k0"), [(1.15, 1.5), (2.4, 2.0), (3.0, 3.0)])
+def test_the_limit_load_is_found_before_the_wall_gives_way(limit_n: float, k0: float) -> None:
+    """A force rising slowly on a thin wall: the parabola through (squeeze, force) points finds
+    the limit load, and the cap stops the force below it, without any object fact."""
+    law = GripLaw(FLAT, 20.0)
+    law.start(0.3)
+    law.couple(0.3, 0.05)
+    force = 0.3
+    while force < limit_n and law.cap_n > force:
+        force += 0.01
+        law.update(_wall_opening(force, limit_n, k0), round(force / 0.02) * 0.02, 0.0)
+    assert law.knee_found
+    assert force < limit_n  # stopped before the peak ...
+    assert force > 0.8 * limit_n  # ... and not far below it
+    assert law.limit_n == pytest.approx(limit_n, rel=0.15)
+    law.slip(force, 0.05)  # even a slip cannot push past the cap
+    assert law.force_n <= law.cap_n + 1e-12
+    assert _run(law, 200, _wall_opening(force, limit_n, k0), force, 10.0) <= law.cap_n + 1e-12
+
+
+def test_a_few_noisy_points_do_not_fake_a_limit() -> None:
+    """Whole-unit openings over a short squeeze make any parabola fit: the fit waits for enough
+    points, travel and a bend that stands out of the scatter."""
+    law = GripLaw(FLAT, 20.0)
+    law.start(0.5)
+    law.couple(0.5, 0.05)
+    opening, force = 800.0, 0.3
+    for travel in [0.0, 2.0, 1.0, 2.0, 0.0, 1.0]:
+        force += FLAT.knee_step_n * 1.01
         opening -= travel
         law.update(opening, force, 0.0)
-    return force
-
-
-def test_knee_caps_the_force_where_the_wall_gives_way() -> None:
-    law = GripLaw(FLAT, 20.0)
-    law.start(0.5)
-    law.couple(0.5, 0.05)
-    step = FLAT.knee_step_n * 1.01
-    # Three stiff steps (2 units each: the reference) and one as stiff again: no knee ...
-    _squeeze(law, [2.0, 2.0, 2.0, 2.0], step)
-    assert not law.knee_found
-    # ... then a step 2.5x as compliant: the knee.
-    law2 = GripLaw(FLAT, 20.0)
-    law2.start(0.5)
-    law2.couple(0.5, 0.05)
-    force = _squeeze(law2, [2.0, 2.0, 2.0, 5.0], step)
-    assert law2.knee_found
-    assert law2.cap_n == pytest.approx(force)
-    law2.slip(force, 0.05)  # even a slip cannot push past the knee
-    assert law2.force_n <= law2.cap_n + 1e-12
-    assert _run(law2, 200, 780.0, force, 10.0) <= law2.cap_n + 1e-12
-
-
-def test_one_odd_reference_step_does_not_fake_a_knee() -> None:
-    """The reference is the median of the first three steps: a stiff outlier among them (the
-    fingers still moving, or a slip's step) does not make every later step look soft."""
-    law = GripLaw(FLAT, 20.0)
-    law.start(0.5)
-    law.couple(0.5, 0.05)
-    _squeeze(law, [0.0, 2.0, 2.0, 3.0, 3.0], FLAT.knee_step_n * 1.01)
     assert not law.knee_found
 
 
-def test_rigid_object_never_shows_a_knee() -> None:
+@pytest.mark.parametrize("units_per_n", [0.3, 0.8, 1.4, 3.0])
+def test_rigid_object_never_shows_a_knee(units_per_n: float) -> None:
     law = GripLaw(FLAT, 20.0)
     law.start(1.0)
     law.couple(1.0, 0.1)
-    opening, force = 800.0, 0.3
-    for _ in range(100):  # about 0.7 N per unit: glass behind a skin
+    force = 0.3
+    for _ in range(95):  # glass behind a skin: a straight line in whole units
         force += 0.2
-        opening -= 0.3
-        law.update(round(opening), force, 0.0)
+        law.update(float(round(800.0 - force * units_per_n)), round(force / 0.02) * 0.02, 0.0)
     assert not law.knee_found
     assert law.cap_n == 20.0
+
+
+def test_a_violent_slip_adds_a_transient_that_fades_once_still() -> None:
+    law = GripLaw(FLAT, 20.0)
+    law.start(1.0)
+    law.couple(1.0, 0.1)
+    law.slip(1.0, 0.1, severity=3.0)
+    b = FLAT.slip_boost
+    assert law.level_n == pytest.approx(1.0 + b)
+    assert law.transient_n == pytest.approx(2.0 * b)
+    assert law.force_n == pytest.approx(1.0 + 3.0 * b)  # all at once
+    law.slip(1.6, 0.1, severity=4.0, continuing=True)  # the same slip, harder: more transient
+    assert law.level_n == pytest.approx(1.0 + b)
+    assert law.transient_n == pytest.approx(3.0 * b)
+    _run(law, 4 * FLAT.ticks(FLAT.transient_tau_s), 800.0, 1.0, 0.0)  # still for 4 tau
+    assert law.transient_n < 0.05 * 3.0 * b
+    assert law.force_n == pytest.approx(law.level_n, rel=0.05)
+
+
+def test_a_jump_on_a_compliant_wall_stops_at_the_force_it_has_carried() -> None:
+    """A slip's step on a wall whose squeeze shows goes at once only as far as the wall has
+    already carried; the rest comes at the rate limit, watched by the limit-load fit."""
+    law = GripLaw(FLAT, 20.0)
+    law.start(0.3)
+    law.couple(0.3, 0.05)
+    force = 0.3
+    while force < 0.8:
+        force += 0.01
+        law.update(_wall_opening(force, 1.15, 1.5), force, 0.0)
+    law.update(_wall_opening(0.7, 1.15, 1.5), 0.7, 0.0)  # eased back to 0.7 N
+    law.force_n = 0.7
+    law.slip(0.7, 0.05)  # 0.7 x 1.35 = 0.945 N wanted
+    assert law.force_n == pytest.approx(0.8, abs=0.011)  # at once: up to the carried 0.8 N
+    rigid = GripLaw(FLAT, 20.0)
+    rigid.start(0.7)
+    rigid.couple(0.7, 0.05)
+    rigid.slip(0.7, 0.05)
+    assert rigid.force_n == pytest.approx(0.7 * (1.0 + FLAT.slip_boost))  # no squeeze seen
 
 
 def test_force_units_round_to_the_firmer_side() -> None:

@@ -229,7 +229,8 @@ def test_cli_reports_model_errors(tmp_path: Path) -> None:
     assert "error:" in proc.stderr and "stability.safetensors" in proc.stderr
 
 
-def test_tick_path_does_not_grow_memory(engine_factory) -> None:
+@pytest.mark.parametrize("adapt", [False, True], ids=["hold_only", "grip_law"])
+def test_tick_path_does_not_grow_memory(engine_factory, adapt: bool) -> None:
     from agpt.sim.catalog import load_builtin_objects
     from agpt.sim.world import SimWorld, TactileConfig
 
@@ -237,14 +238,16 @@ def test_tick_path_does_not_grow_memory(engine_factory) -> None:
     # so that it is full before the measurement and only the controller's own growth shows.
     obj = load_builtin_objects("test")["wine_bottle"]
     world = SimWorld(obj, approach_mm=10.0, tactile=TactileConfig(buffer_frames=64))
+    # adapt=True: the shipped force-channel path (grip law, slip statistic, limit-load fit).
+    cfg = FAST.replace(adapt=adapt)
     ctrl = Controller(
-        SimBackend(world), engine_factory(), FAST, object_width_mm=obj.width_mm, max_ticks=2000
+        SimBackend(world), engine_factory(), cfg, object_width_mm=obj.width_mm, max_ticks=2000
     )
     ctrl.backend.connect()
     ctrl.request_start()
     for _ in range(600):  # through the grasp into HOLD
         ctrl.step()
-    assert ctrl.state is State.HOLD
+    assert ctrl.state in (State.HOLD, State.ADAPT)
     tracemalloc.start()
     try:
         before = tracemalloc.get_traced_memory()[0]
