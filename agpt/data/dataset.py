@@ -410,8 +410,19 @@ class DatasetBuilder:
             ep_info["marks"] = [m.as_json() for m in marks]
             ep_info["segments"] = found.as_json()
             self.episodes.write_episode(table, **ep_info)
+        asked = {
+            "grasp": cfg.points_initial_grasp,
+            "drop": cfg.points_unstable,
+            "hold": cfg.points_held,
+            "adapt": cfg.points_adaptation,
+        }
         for name, a, b in found.spans:
             tally.seg_lengths[name].append(b - a + 1)
+            if b - a + 1 < asked[name]:
+                found.notes.append(
+                    f"{name} segment {a}..{b}: {b - a + 1} ticks, fewer than the "
+                    f"{asked[name]} points asked"
+                )
         tally.notes.extend(f"{where}: {note}" for note in found.notes)
         picks: dict[str, list[np.ndarray[Any, np.dtype[np.int64]]]] = defaultdict(list)
         for name, a, b in found.spans:

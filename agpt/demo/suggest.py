@@ -85,6 +85,7 @@ class TactileWatch:
         self._below = 0
         self._lost_from = -1
         self._prev: npt.NDArray[np.float64] | None = None
+        self._prev_loaded = False
         self._centroids: list[tuple[float, float]] = []
         self._last_command = -(10**9)
         self._slip: list[int] | None = None  # [first, last] of the slip being tracked
@@ -138,9 +139,10 @@ class TactileWatch:
         elif self.in_contact and self._below >= c.release_ticks:
             self.in_contact = False
             events.append(WatchEvent("contact_lost", frame - c.release_ticks + 1))
-        # slip: taxel change or centroid move, while both pads are loaded
+        # slip: taxel change or centroid move, while both pads are loaded (this tick and the last)
         jump = False
-        if self._prev is not None and min(p0, p1) > c.contact_counts:
+        loaded = min(p0, p1) > c.contact_counts
+        if self._prev is not None and loaded and self._prev_loaded:
             ds = float(np.abs(s - self._prev).max())
             jump = ds > c.slip_ds_counts + c.slip_ds_rel * float(s.max())
             cen = (
@@ -169,5 +171,5 @@ class TactileWatch:
         ):
             events.append(WatchEvent("slip", self._slip[0], self._slip[1]))
             self._slip = None
-        self._prev = s
+        self._prev, self._prev_loaded = s, loaded
         return events

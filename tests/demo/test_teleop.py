@@ -79,3 +79,59 @@ def test_keyboard_demo_through_a_pty(tmp_path: Path) -> None:
     assert sent.column("action.force").to_pylist()[-1] == 350
     assert t.column("sim.contact").to_numpy().max() == 1.0  # it closed on the jar
     assert t.column("frame_index").to_pylist() == list(range(t.num_rows))
+
+
+def test_marks_undo_and_the_next_demonstration(tmp_path: Path) -> None:
+    """Marking keys on the simulator: each mark logged with its tick, z undoes, t starts the
+    next demonstration (a new episode); agpt-dataset build reads the marks."""
+    import json
+
+    from agpt.demo.build import main as dataset_main
+
+    out = tmp_path / "demo"
+    master, slave = os.openpty()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "agpt.demo.teleop", "--sim", "spice_jar", "--out", str(out),
+         "--duration", "30", "--speed-factor", "2"],
+        stdin=slave, stdout=slave, stderr=slave, close_fds=True,
+    )  # fmt: skip
+    os.close(slave)
+    try:
+        screen = _read_until(master, b"[q]uit", 30.0)
+        os.write(master, b"++c")
+        screen += _read_until(master, b"mark: contact", 20.0)
+        assert b"mark: contact" in screen, screen
+        screen += _read_until(master, b"\x00", 0.5)  # squeeze
+        for key, wait_s in ((b"g", 0.3), (b"d", 0.3), (b"d", 0.2), (b"z", 0.2), (b"d", 0.3)):
+            os.write(master, key)
+            screen += _read_until(master, b"\x00", wait_s)
+        os.write(master, b"t")
+        screen += _read_until(master, b"demonstration 1", 10.0)
+        screen += _read_until(master, b"\x00", 0.3)
+        os.write(master, b"q")
+        screen += _read_until(master, b"recorded", 15.0)
+        assert proc.wait(timeout=15) == 0, screen.decode(errors="replace")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        os.close(master)
+    text = screen.decode(errors="replace")
+    assert "undone: disturb_end" in text and "2 demonstration(s)" in text
+    assert "marks: contact@" in text and "holds@" in text
+    log = read_log(out)
+    assert log.meta["info"]["max_force_n"] > 0
+    e0, e1 = log.meta["episodes"]
+    kinds = [m["kind"] for m in e0["marks"]]
+    assert kinds == ["contact", "stable", "disturb_start", "disturb_end"], kinds
+    frames = [m["frame"] for m in e0["marks"]]
+    assert frames == sorted(frames) and frames[-1] < e0["frames"]
+    assert e1["marks"] == [] and e1["frames"] > 0 and e1["object"] == "spice_jar"
+    second = log.episode(1)
+    assert second.column("frame_index").to_pylist()[0] == 0
+    assert second.column("timestamp").to_pylist()[0] == 0.0
+    sidecar = [json.loads(x) for x in (out / "marks.jsonl").read_text().splitlines()]
+    assert [m["kind"] for m in sidecar[-1]["marks"]] == kinds and sidecar[-1]["episode_index"] == 0
+    assert dataset_main(["build", "--logs", str(out), "--out", str(tmp_path / "ds")]) == 0
+    card = json.loads((tmp_path / "ds" / "dataset_card.json").read_text())
+    assert card["episode_outcomes"] == {"grasp": 1, "unmarked": 1}
+    assert card["counts"]["initial_grasp"] == 10 and card["counts"]["adaptation"] == 14
