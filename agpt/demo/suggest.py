@@ -5,8 +5,9 @@ reports events with the tick they refer to:
 
 * ``calibrated`` / ``calibration_failed`` -- after the first ``calib_ticks`` frames of an
   episode (the pads must be free then, as for the controller's start-up calibration);
-* ``contact`` -- either pad's calibrated counts, summed, above ``contact_counts`` for
-  ``contact_ticks`` ticks (the tick is the first of them): a mark (:mod:`agpt.demo.labels`);
+* ``contact`` -- either pad's calibrated counts, summed, ``contact_counts`` above the lowest
+  reading since the last contact ended, for ``contact_ticks`` ticks (the tick is the first of
+  them): a mark (:mod:`agpt.demo.labels`);
 * ``contact_lost`` -- both pads below ``release_counts`` for ``release_ticks`` ticks after a
   contact: with the arm up and no open command, a *drop suggestion*;
 * ``slip`` (first, last tick) -- a gross slip: a taxel changes from one frame to the next by
@@ -43,7 +44,9 @@ class WatchConfig:
     calib_ticks: int = 16
     contact_counts: float = 150.0  # per pad, calibrated, summed (the controller's contact guard)
     contact_ticks: int = 2
-    release_counts: float = 75.0
+    #: As high as contact_counts: after a firm squeeze the foam creeps back for seconds (the
+    #: simulator's pads read 100-140 summed for 3 s after opening, against ~30 never touched).
+    release_counts: float = 150.0
     release_ticks: int = 8  # 50 ms
     slip_ds_counts: float = 70.0
     slip_ds_rel: float = 0.05
@@ -86,6 +89,7 @@ class TactileWatch:
         self._lost_from = -1
         self._prev: npt.NDArray[np.float64] | None = None
         self._prev_loaded = False
+        self._floor = 0.0  # lowest summed pad reading since the last contact ended (0: calibrated)
         self._centroids: list[tuple[float, float]] = []
         self._last_command = -(10**9)
         self._slip: list[int] | None = None  # [first, last] of the slip being tracked
@@ -126,18 +130,23 @@ class TactileWatch:
         p0, p1 = float(s[:N_PAD].sum()), float(s[N_PAD:].sum())
         self.pads = (p0, p1)
         events: list[WatchEvent] = []
-        # contact / contact lost, with hysteresis
-        if max(p0, p1) > c.contact_counts:
+        # contact / contact lost, with hysteresis; a new contact must rise contact_counts above
+        # the lowest reading since the last one ended (the foam's creep back after a squeeze)
+        top = max(p0, p1)
+        if not self.in_contact:
+            self._floor = min(self._floor, top)
+        if top > c.contact_counts + (self._floor if not self.in_contact else 0.0):
             self._above += 1
             self._below = 0
         else:
             self._above = 0
-            self._below = self._below + 1 if max(p0, p1) < c.release_counts else 0
+            self._below = self._below + 1 if top < c.release_counts else 0
         if not self.in_contact and self._above >= c.contact_ticks:
             self.in_contact = True
             events.append(WatchEvent("contact", frame - c.contact_ticks + 1))
         elif self.in_contact and self._below >= c.release_ticks:
             self.in_contact = False
+            self._floor = top
             events.append(WatchEvent("contact_lost", frame - c.release_ticks + 1))
         # slip: taxel change or centroid move, while both pads are loaded (this tick and the last)
         jump = False

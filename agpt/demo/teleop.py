@@ -355,6 +355,10 @@ class KeyboardTeleop:
             self._save_marks()
             self._say(f"undone: {m.kind} at tick {m.frame}")
         elif act == "next":
+            if self.watch.in_contact:
+                # The next demonstration's first ticks calibrate the pads: they must be free.
+                self.message = "the pads are loaded: open the gripper, then t"
+                return
             self._end()
             self.demo += 1
             self._begin()

@@ -82,3 +82,15 @@ def test_a_long_slide_is_reported_while_it_goes_on() -> None:
     assert len(slips) == 2
     assert slips[0].frame == 57 and all(e.end_frame is not None for e in slips)
     assert all(e.end_frame - e.frame <= 80 for e in slips if e.end_frame is not None)
+
+
+def test_the_foam_creeping_back_is_no_new_contact() -> None:
+    """After a firm squeeze the pads read well above zero for seconds: a release is seen, and
+    the slowly falling residual does not count as the next contact; a real one does."""
+    w = TactileWatch()
+    feed(w, [frame() for _ in range(16)])
+    frames = [frame(8000) for _ in range(40)]
+    frames += [frame(110 - k * 0.1) for k in range(300)]  # ~140 counts summed, creeping back
+    frames += [frame(1500) for _ in range(10)]
+    ev = [(e.kind, e.frame) for e in feed(w, frames, start=16)]
+    assert ev == [("contact", 16), ("contact_lost", 56), ("contact", 356)], ev

@@ -105,6 +105,10 @@ def test_marks_undo_and_the_next_demonstration(tmp_path: Path) -> None:
         for key, wait_s in ((b"g", 0.3), (b"d", 0.3), (b"d", 0.2), (b"z", 0.2), (b"d", 0.3)):
             os.write(master, key)
             screen += _read_until(master, b"\x00", wait_s)
+        os.write(master, b"t")  # still holding: refused (the next one calibrates on free pads)
+        screen += _read_until(master, b"open the gripper, then t", 5.0)
+        os.write(master, b"o")
+        screen += _read_until(master, b"\x00", 1.5)
         os.write(master, b"t")
         screen += _read_until(master, b"demonstration 1", 10.0)
         screen += _read_until(master, b"\x00", 0.3)
@@ -117,6 +121,7 @@ def test_marks_undo_and_the_next_demonstration(tmp_path: Path) -> None:
         os.close(master)
     text = screen.decode(errors="replace")
     assert "undone: disturb_end" in text and "2 demonstration(s)" in text
+    assert "the pads are loaded: open the gripper, then t" in text
     assert "marks: contact@" in text and "holds@" in text
     log = read_log(out)
     assert log.meta["info"]["max_force_n"] > 0
