@@ -19,11 +19,11 @@ reports events with the tick they refer to:
   on. While held, a *slip suggestion*.
 
 Suggestions are offered to the operator, who confirms or rejects them (agpt-teleop: y / r); they
-are never labels by themselves. Thresholds: on the simulator's skin (240 scripted trials, ticks
-of lifted holds, truth slip faster than 1 mm/s against quiet ticks), the taxel-change statistic
-is above 70 counts on 1 in 1000 quiet ticks and on the fastest tenth of slipping ones; the
-centroid's move over 0.1 s is under 1 mm on 999 in 1000 quiet ticks and above 3 mm on a tenth of
-slipping ones. Re-tune them on the lab's own pads (docs/lab_workflow.md).
+are never labels by themselves. The thresholds are the controller's (contact, taxel change) or
+set on the simulator's skin; ``tools/watch_report.py DATA`` measures them against truth on a
+simulated dataset (on 240 scripted trials, seed 0: contact 1-14 ticks after the first touch;
+4 of the 13 slips of the lifted holds reported, the slow creeping ones not, and no report
+without a slip). Re-tune them on the lab's own pads (docs/lab_workflow.md).
 """
 
 from __future__ import annotations
