@@ -80,6 +80,8 @@ if TYPE_CHECKING:  # the simulator is imported where the protocol runs, not for 
     from agpt.sim.catalog import ObjectSpec
 
 SETS = ("initial_grasp", "stability", "adaptation")
+#: Everything a build writes in its output directory.
+ALL_PARTS = (*SETS, "episodes", "dataset_card.json", "dataset_card.md")
 #: Paper §III-B: 30000 points = 10000 + 6000 + 14000.
 PAPER_COUNTS = {"initial_grasp": 10000, "stability": 6000, "adaptation": 14000}
 #: Columns a set must have beyond the base log columns.
@@ -345,8 +347,7 @@ class DatasetBuilder:
         self.config = cfg = config or BuildConfig()
         self.schema = schema
         self.parts = [*SETS, *(["episodes"] if cfg.store_episodes else [])]
-        names = [*self.parts, "dataset_card.json", "dataset_card.md"]
-        existing = [n for n in names if (self.out / n).exists()]
+        existing = [n for n in ALL_PARTS if (self.out / n).exists()]
         if existing and not overwrite:
             raise DatasetError(
                 f"{self.out}: already holds {', '.join(existing)} (pass --overwrite to replace)"
@@ -489,9 +490,12 @@ class DatasetBuilder:
             (self.stage / "dataset_card.md").write_text(card_markdown(card), encoding="utf-8")
             old = self.out / f"{self.stage.name}.old"
             old.mkdir()
-            for part in [*self.parts, "dataset_card.json", "dataset_card.md"]:
+            # Every part of an earlier build goes (an episodes/ this build does not write would
+            # not match the new sets), then the new ones move in.
+            for part in ALL_PARTS:
                 if (self.out / part).exists():
                     os.replace(self.out / part, old / part)
+            for part in [*self.parts, "dataset_card.json", "dataset_card.md"]:
                 os.replace(self.stage / part, self.out / part)
             shutil.rmtree(old, ignore_errors=True)
         except BaseException:
@@ -654,10 +658,14 @@ def _outcome(operator: str, info: dict[str, Any]) -> str:
 # -- run logs (agpt-dataset build) ---------------------------------------------------------------
 
 
-def find_logs(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
+def find_logs(
+    paths: Iterable[str | os.PathLike[str]], *, exclude: str | os.PathLike[str] | None = None
+) -> list[Path]:
     """Every run log under ``paths``: a directory with ``meta.json`` is a log, any other
-    directory is searched (sorted) for them; hidden directories are skipped."""
+    directory is searched (sorted) for them; hidden directories, and anything under
+    ``exclude`` (the build's own output), are skipped."""
     found: list[Path] = []
+    skip = Path(exclude).resolve() if exclude is not None else None
     for p in map(Path, paths):
         if (p / META_NAME).is_file():
             found.append(p)
@@ -672,6 +680,10 @@ def find_logs(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
         if not inner:
             raise DatasetError(f"{p}: no run log in it (a log is a directory with {META_NAME})")
         found.extend(inner)
+    if skip is not None:
+        found = [p for p in found if not p.resolve().is_relative_to(skip)]
+        if not found:
+            raise DatasetError(f"no run log outside the output directory {exclude}")
     dup = sorted({str(p) for p in found if found.count(p) > 1})
     if dup:
         raise DatasetError(f"logs given twice: {', '.join(dup)}")
@@ -851,7 +863,7 @@ def build_from_logs(
     Episodes are renumbered in the order of ``logs`` (a directory's logs sorted by path)."""
     cfg = config or BuildConfig()
     t0 = time.perf_counter()
-    paths = find_logs(logs)
+    paths = find_logs(logs, exclude=out_dir)
     plans = [_plan_log(p, cfg.settle_s) for p in paths]
     excluded = set(exclude_objects)
     for plan in plans:

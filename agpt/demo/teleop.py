@@ -249,6 +249,7 @@ class KeyboardTeleop:
         self._state: GripperState | None = None
         self._last_good_read = 0.0
         self.summary: dict[str, Any] = {"marks": 0, "demonstrations": 0}
+        self._width = 400  # terminal columns (run() asks the terminal)
 
     # -- marks ---------------------------------------------------------------------------------
     def _episode_info(self) -> dict[str, Any]:
@@ -469,12 +470,15 @@ class KeyboardTeleop:
         ask = f" | ? {pending[0].describe(rate)} [y/r]" if pending else ""
         dist = " DISTURBING" if self.disturbing else ""
         link = f" misses={self.misses}" if self.misses else ""
-        return (
-            f"\r\x1b[Kt={t_s:6.2f}s opening={opening:4d} force={force_n:5.2f}N "
+        line = (
+            f"t={t_s:6.2f}s opening={opening:4d} force={force_n:5.2f}N "
             f"cmd={self.action:<5s}->{self.target:4d} speed={self.speed:4d} "
             f"force_limit={self.force:4d} rows={self.recorder.rows}{link} | demo {self.demo}"
-            f"{dist} marks: {marks or '-'}{ask} | {self.message or HELP}"
+            f"{dist} marks: {marks or '-'}{ask}" + (f" | {self.message}" if self.message else "")
         )
+        # One terminal line (a wrapped one would scroll at every redraw); the keys were
+        # printed at the start.
+        return "\r\x1b[K" + line[: self._width - 1]
 
     def _read_state(self, now: float) -> GripperState:
         try:
@@ -496,6 +500,12 @@ class KeyboardTeleop:
         t = 0.0
         wall0 = time.monotonic()
         self._last_good_read = wall0
+        try:
+            self._width = os.get_terminal_size(self.out.fileno()).columns
+        except (OSError, ValueError, AttributeError):
+            self._width = 400  # not a terminal (a test's pipe): keep the whole line
+        if self._width < 40:
+            self._width = 400  # a pty without a size
         with cbreak_terminal(self.fd):
             self.out.write(HELP + "\n" + MARK_HELP + "\n")
             try:

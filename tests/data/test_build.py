@@ -233,3 +233,16 @@ def test_marks_of_a_log_that_never_closed(tmp_path: Path, made: dict[str, Path])
     ref = read_log(made["built"] / "episodes").episode(2)
     got = read_log(out / "episodes").table
     assert same_tables(ref, got, ["label.segment", "label.stable"]) == []
+
+
+def test_the_output_inside_the_logs_is_not_an_input(made: dict[str, Path], tmp_path: Path) -> None:
+    logs = tmp_path / "runs"
+    for name in ("trial-00003", "trial-00004"):
+        shutil.copytree(made["logs"] / name, logs / name)
+    for _ in range(2):  # the second build finds the first one's logs under runs/ds: skipped
+        assert (
+            dataset_main(["build", "--logs", str(logs), "--out", str(logs / "ds"), "--overwrite"])
+            == 0
+        )
+        card = json.loads((logs / "ds" / "dataset_card.json").read_text())
+        assert [Path(i["log"]).name for i in card["inputs"]] == ["trial-00003", "trial-00004"]
