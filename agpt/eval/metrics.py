@@ -18,6 +18,10 @@
 * **reaction time** -- from the disturbance onset to the first tightening command: the opening
   command turned down, or the force set-point raised by ``REACTION_FORCE_RISE`` (on the force
   channel only the latter: the opening command there just follows the fingers).
+* **slip reaction** -- from the first slip after the onset (the object has moved
+  ``SLIP_ONSET_MM`` in the fingers, truth) to the first tightening command after it: what
+  Johansson & Westling's 74 ms measures (people's grip answers a slip, not the load's first
+  rise). None when the object never slipped that far.
 * **initial grasp** -- the grip over the first 0.5 s of the first hold over the minimum that
   holds the object then, and whether it slipped (> 1 mm) or fell by then.
 * **excess force** -- mean (grip − minimum) over the window, N; **recovery** -- a run that
@@ -142,6 +146,27 @@ def reaction_s(s: Series, onset_s: float, end_s: float) -> float | None:
     return float(s.t_s[k0 + int(changed[0])] - onset_s)
 
 
+#: The object has slipped once it moved this far in the fingers (truth) since the onset.
+SLIP_ONSET_MM = 0.1
+
+
+def slip_reaction_s(s: Series, onset_s: float, end_s: float) -> float | None:
+    """The first slip after ``onset_s`` to the first tightening command after it (None: no slip
+    of ``SLIP_ONSET_MM``, or no tightening before ``end_s``)."""
+    after = np.flatnonzero(s.t_s >= onset_s)
+    if not after.size:
+        return None
+    k0 = int(after[0])
+    moved = np.flatnonzero(s.slip_mm[k0:] - s.slip_mm[k0] >= SLIP_ONSET_MM)
+    if not moved.size:
+        return None
+    t_slip = float(s.t_s[k0 + int(moved[0])])
+    # A step taken on the very tick the slip began counts: judge from the tick before it.
+    prev = float(s.t_s[max(k0 + int(moved[0]) - 1, 0)])
+    r = reaction_s(s, prev, end_s)
+    return None if r is None else max(r - (t_slip - prev), 0.0)
+
+
 def force_ratios(
     s: Series, mask: np.ndarray, friction: float
 ) -> tuple[float | None, float | None, float | None, float | None]:
@@ -260,6 +285,7 @@ def suite_metrics(s: Series, spec: RunSpec) -> dict[str, Any]:
         out["dropped_before_onset"] = False
         out.update(slip_mm=None, mean_force_ratio=None, peak_force_ratio=None)
         out.update(mean_force_n=None, peak_force_n=None, reaction_s=None, excess_force_n=None)
+        out["slip_reaction_s"] = None
         return out
     onset = s.t_hold_s + spec.window_s[0]
     end = s.t_hold_s + spec.window_s[1]
@@ -283,5 +309,6 @@ def suite_metrics(s: Series, spec: RunSpec) -> dict[str, Any]:
         mean_force_n=_r(mean_n, 3),
         peak_force_n=_r(peak_n, 3),
         reaction_s=_r(reaction_s(s, onset, end + spec.settle_s), 4),
+        slip_reaction_s=_r(slip_reaction_s(s, onset, end + spec.settle_s), 4),
     )
     return out

@@ -152,6 +152,8 @@ def aggregate_suite(runs: list[dict[str, Any]], controllers: Iterable[str]) -> d
             "peak_force_ratio": _rnd(_mean(r.get("peak_force_ratio") for r in below)),
             "reaction_s_median": _rnd(_median(reactions), 4),
             "no_reaction_runs": sum(1 for x in reactions if x is None),
+            "slip_reaction_s_median": _rnd(_median(r.get("slip_reaction_s") for r in below), 4),
+            "slipped_runs": sum(1 for r in below if r.get("slip_reaction_s") is not None),
         }
         for case in cases:
             cc = [r for r in ok if r["case"] == case]
@@ -372,7 +374,8 @@ def acceptance_load_tracking(
                 f"drops {s['drops_below_limit']}, crushes {s.get('crushes_below_limit', 0)} in "
                 f"{s['below_limit_runs']} below-limit runs; ADAPT -> HOLD "
                 f"{e['adapt_recovered']}/{e['adapt_entered']}; median reaction "
-                f"{_fmt(react, 3)} s",
+                f"{_fmt(react, 3)} s from the onset, "
+                f"{_fmt(s.get('slip_reaction_s_median'), 3)} s from the first slip",
             )
     # Side by side: he-AGPT ahead of the others on drops and grip force, 90 % of the expert.
     others = [c for c in ("he_agpt_paper", "slip_servo", "no_adapt") if c in ctrls]
@@ -674,8 +677,9 @@ def render_markdown(data: dict[str, Any]) -> str:
             "Over the runs below the physical limit: success = no drop (drops before onset: the "
             "object was lost at the grasp or the lift, before the disturbance); slip = object "
             "travel relative to the fingers from the onset (truth); force ratio = grip force / "
-            "minimum needed over the disturbance window; reaction = onset to the first command "
-            "change."
+            "minimum needed over the disturbance window; reaction = onset to the first tightening "
+            "command; slip reaction = the first slip (0.1 mm in the fingers, truth) to the first "
+            "tightening after it (people: about 74 ms; Johansson & Westling 1987)."
         )
         lines.append("")
         head = [
@@ -689,6 +693,7 @@ def render_markdown(data: dict[str, Any]) -> str:
             "force ratio peak",
             "reaction s (median)",
             "no reaction",
+            "slip reaction s (median)",
         ]
         lines.append("| " + " | ".join(head) + " |")
         lines.append("|" + "---|" * len(head))
@@ -711,6 +716,7 @@ def render_markdown(data: dict[str, Any]) -> str:
                         _fmt(s["peak_force_ratio"], 2),
                         _fmt(s["reaction_s_median"], 3),
                         f"{s['no_reaction_runs']}",
+                        _fmt(s.get("slip_reaction_s_median"), 3),
                     ]
                 )
                 + " |"

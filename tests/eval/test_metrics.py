@@ -135,3 +135,20 @@ def test_initial_grasp_ratio_and_slip_at_the_lift() -> None:
     slip = np.zeros(400)
     slip[150:] = 3.0  # slid 3 mm during the lift, before the first hold at tick 160
     assert initial_grasp(_series(slip_mm=slip), 0.5)["lift_slipped"]
+
+
+def test_slip_reaction_is_timed_from_the_first_slip() -> None:
+    from agpt.eval.metrics import SLIP_ONSET_MM, slip_reaction_s
+
+    force = np.full(400, 100.0)
+    force[250:] = 140.0  # the grip steps 10 ticks after the slip began
+    slip = np.zeros(400)
+    slip[240:] = np.linspace(0.0, 3.0, 160)  # the object starts to move at tick 240
+    k_slip = int(np.flatnonzero(slip >= SLIP_ONSET_MM)[0])
+    s = _series(command_force=force, slip_mm=slip)
+    s.force_channel = True
+    assert abs((slip_reaction_s(s, 1.0, 3.0) or 0.0) - (250 - k_slip) / 160.0) < 1e-9
+    assert slip_reaction_s(_series(command_force=force), 1.0, 3.0) is None  # it never slipped
+    force[:] = 100.0
+    force[k_slip:] = 140.0  # a step on the slip's own tick: no delay
+    assert slip_reaction_s(_series(command_force=force, slip_mm=slip), 1.0, 3.0) == 0.0
