@@ -216,6 +216,9 @@ class HardwareBackend(Backend):
             tactile_sync = TactileSync(phase) if phase > 0 else None
         assert not isinstance(tactile_sync, str), tactile_sync
         self.sync: TactileSync | None = tactile_sync
+        #: The oldest newest-frame a tick ended with (s since it arrived): what the tactile
+        #: watchdog is measured against, for sizing it (summary: link.tactile.worst_age_ms).
+        self.worst_tactile_age_s = 0.0
         #: What became of the last safe command at close: "sent", "not needed", "port gone".
         self.last_command = ""
         self._closed = False
@@ -228,11 +231,13 @@ class HardwareBackend(Backend):
         if self._next is None:
             self._next = now
         self._next += period_s
+        try:
+            frame = self.tactile.latest()
+        except HardwareError:
+            frame = None  # the controller's next read faults on it
+        if frame is not None and now - frame.t_s > self.worst_tactile_age_s:
+            self.worst_tactile_age_s = now - frame.t_s
         if self.sync is not None:
-            try:
-                frame = self.tactile.latest()
-            except HardwareError:
-                frame = None  # the controller's next read faults on it
             self._next += self.sync.correction(frame, self._next, period_s)
         delay = self._next - now
         if delay > 0:
@@ -284,7 +289,10 @@ class HardwareBackend(Backend):
                 "crc_errors": t.parser.crc_errors,
                 "frames_lost": t.parser.frames_lost,
                 "read_errors": t.read_errors,
+                "worst_age_ms": 1000.0 * self.worst_tactile_age_s,
             }
+            if self.sync is not None:
+                out["tactile"]["phase_locked"] = self.sync.locked
         if self.last_command:
             out["last_command"] = self.last_command
         err = self.disconnected

@@ -786,59 +786,75 @@ def test_gripper_silence_within_the_budget_is_ridden_through(
     assert rig.truth().grasped
 
 
+#: The same pour on both paths: (object, seeds). The wine bottle is rigid and held full; the milk
+#: bottle is compliant (a crush limit the grip law must find), slips as water flows in and drops
+#: part-way, near the physical limit of its friction and crush force.
+SAME_POUR = [("wine_bottle", (0,)), ("milk_bottle", (0, 1, 2))]
+
+
 @pytest.mark.sim
 @pytest.mark.slow
-# The milk bottle (it drops part-way) does not agree yet: 165-167 g held over the hardware path
-# against 121 g on the simulator path in two runs (docs/hardware.md §7).
-@pytest.mark.parametrize("object_name", ["wine_bottle"])
+@pytest.mark.parametrize(("object_name", "seeds"), SAME_POUR)
 def test_same_pour_on_the_hardware_and_the_simulator_path(
-    make_rig: Callable[..., Any], engine: Any, object_name: str
+    make_rig: Callable[..., Any], engine: Any, object_name: str, seeds: tuple[int, ...]
 ) -> None:
-    """Seed 0, 25 g/s from 1 s after the lift, 12 s, adaptation on: the controller moves the arm
-    over the arm link as it does on the simulator; same outcome, held mass within 10 % (the
-    emulator's truth against the simulator path's summary). The wine bottle is held full."""
+    """Per seed: 25 g/s from 1 s after the lift, 12 s, the shipped controller with adaptation,
+    the arm moved over the arm link as on the simulator; the same outcome on both paths, and the
+    held mass (the emulator's truth against the simulator path's) within 10 % over the seeds.
+
+    The milk bottle's mass at the drop is compared over three seeds, not per seed: it depends on
+    sub-millisecond timing on the simulator path itself (docs/hardware.md §7: a gripper state a
+    few ms old moves it by 10-20 % on one seed), and the hardware path's state is always one
+    Modbus round trip old."""
     from agpt.control.config import ControllerConfig
     from agpt.control.episode import SimEpisode, run_sim_episode
     from agpt.sim.disturbances import Pour
 
     cfg = ControllerConfig(watchdog_ms=WATCHDOG_MS)
-    episode = SimEpisode(
-        object_name,
-        "test",
-        [Pour(start_s=1.0, duration_s=60.0, rate_g_s=25.0, jitter=0.1)],
-        seed=0,
-        duration_s=12.0,
-    )
-    _, sim = run_sim_episode(episode, cfg, engine)
-
-    rig = make_rig(
-        object_name=object_name,
-        arm="link",
-        pour_g_s=25.0,
-        pour_delay_s=1.0,
-        pour_duration_s=60.0,
-        seed=0,
-    )
     n_ticks = int(12.0 * cfg.rate_hz)
-    run = Run(
-        rig,
-        engine,
-        cfg,
-        until=lambda c: c.tick_index >= n_ticks,
-        link=LinkConfig(stale_ms=SHARED_BOX_STALE_MS),  # the same pour, not the link budget
-        driver=EG2Config(attempt_timeout_s=0.040, retries=2, call_budget_s=0.130),
-    )
-    hw = run.summary
-    truth = rig.truth()
-    # On hardware the summary cannot see a slide-out the pads still touch; the emulator's truth
-    # can (the simulator path's summary reads the same truth).
-    hw_outcome = "dropped" if truth.dropped else hw.outcome
-    assert hw_outcome == sim.outcome, (sim.format(), hw.format())
-    assert sim.max_mass_held_g is not None and rig.max_mass_held_g is not None
-    assert abs(rig.max_mass_held_g - sim.max_mass_held_g) <= 0.10 * sim.max_mass_held_g, (
-        rig.max_mass_held_g,
-        sim.max_mass_held_g,
-    )
-    # The arm moved as on the simulator: approach, lift, and the pour started at the lift.
-    names = [e.name for e in rig.events]
-    assert names[:5] == ["start", "arm", "arm", "lift", "lifted"] and "pour" in names
+    sim_mass, hw_mass, report = [], [], []
+    for seed in seeds:
+        episode = SimEpisode(
+            object_name,
+            "test",
+            [Pour(start_s=1.0, duration_s=60.0, rate_g_s=25.0, jitter=0.1)],
+            seed=seed,
+            duration_s=12.0,
+        )
+        _, sim = run_sim_episode(episode, cfg, engine)
+        rig = make_rig(
+            object_name=object_name,
+            arm="link",
+            pour_g_s=25.0,
+            pour_delay_s=1.0,
+            pour_duration_s=60.0,
+            seed=seed,
+        )
+        run = Run(
+            rig,
+            engine,
+            cfg,
+            until=lambda c: c.tick_index >= n_ticks,
+            link=LinkConfig(stale_ms=SHARED_BOX_STALE_MS),  # the same pour, not the link budget
+            driver=EG2Config(attempt_timeout_s=0.040, retries=2, call_budget_s=0.130),
+        )
+        rig.close()  # its physics thread would load the box during the next run
+        hw = run.summary
+        truth = rig.truth()
+        # On hardware the summary cannot see a slide-out the pads still touch; the emulator's
+        # truth can (the simulator path's summary reads the same truth).
+        hw_outcome = "dropped" if truth.dropped else hw.outcome
+        report.append(
+            f"seed {seed}: simulator {sim.outcome} {sim.max_mass_held_g} g, hardware path "
+            f"{hw_outcome} {rig.max_mass_held_g} g"
+        )
+        assert hw_outcome == sim.outcome, (report, sim.format(), hw.format())
+        assert sim.max_mass_held_g is not None and rig.max_mass_held_g is not None, report
+        sim_mass.append(sim.max_mass_held_g)
+        hw_mass.append(rig.max_mass_held_g)
+        # The arm moved as on the simulator: approach, lift, and the pour started at the lift.
+        names = [e.name for e in rig.events]
+        assert names[:5] == ["start", "arm", "arm", "lift", "lifted"] and "pour" in names
+    sim_mean, hw_mean = float(np.mean(sim_mass)), float(np.mean(hw_mass))
+    print("\n".join([f"same pour, {object_name}:", *report]))  # shown with pytest -s
+    assert abs(hw_mean - sim_mean) <= 0.10 * sim_mean, report

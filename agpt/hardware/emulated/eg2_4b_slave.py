@@ -159,6 +159,12 @@ class EG2FrameSlave:
             return
         self.stats.requests += 1
         self.accesses[frame.cmd] += 1
+        c = self.profile.commands
+        if frame.cmd in (c.read_force, c.run_state, c.read_opening):
+            # The state as of the moment the request would have been in on a real wire.
+            wait_s = t_rx + (6 + len(frame.data)) * 10.0 / self.baudrate - time.monotonic()
+            if wait_s > 0:
+                self._stop.wait(wait_s)
         reply = self._execute(frame.cmd, frame.data)
         if reply is None:
             self.stats.unknown += 1

@@ -14,7 +14,9 @@ multiple registers; CRC-16/MODBUS; exception replies 01 illegal function, 02 ill
 Anything else is "illegal data address". Requests for another slave id are ignored, a request with
 a bad CRC is dropped silently (what a Modbus slave must do), broadcasts (id 0) are executed without
 a reply. Replies leave after ``turnaround_s`` plus the wire time of request and reply at the
-configured baud rate, so that the driver's time budget meets realistic latencies.
+configured baud rate, so that the driver's time budget meets realistic latencies; a read takes
+the device's state at the moment the request would have been in on a real wire (its wire time
+after it reached the pty).
 """
 
 from __future__ import annotations
@@ -242,6 +244,10 @@ class EG2ModbusSlave:
             return True
         self.stats.requests += 1
         t_rx = time.monotonic()
+        if fc == 3:
+            # A device reads its registers once the request is in, which on a real wire is the
+            # request's wire time after the host sent it (the pty delivers it at once).
+            self._wait_until(t_rx + len(frame) * 10.0 / self.baudrate)
         try:
             reply_pdu = self._execute(fc, frame[2:-2])
         except _ModbusError as exc:
@@ -254,6 +260,11 @@ class EG2ModbusSlave:
         reply = rtu_frame(bytes((self.slave_id,)) + reply_pdu)
         self._send(reply, t_rx, len(frame))
         return True
+
+    def _wait_until(self, t: float) -> None:
+        wait_s = t - time.monotonic()
+        if wait_s > 0:
+            self._stop.wait(wait_s)
 
     def _send(self, reply: bytes, t_rx: float, request_len: int) -> None:
         delay_s = self.turnaround_s + (request_len + len(reply)) * 10.0 / self.baudrate

@@ -296,6 +296,7 @@ class SimRig:
         #: The physics' clock: sim time = time.monotonic() - _t0 - _skipped_s (from start()).
         self._t0: float | None = None
         self._skipped_s = 0.0
+        self._skips: list[tuple[float, float]] = []  # (time.monotonic(), _skipped_s from then)
         self.world.on_frame.append(self._on_world_frame)
         self.slave: EG2ModbusSlave | EG2FrameSlave
         if isinstance(cfg.profile, FramedGripperProfile):
@@ -428,6 +429,18 @@ class SimRig:
             if self.error is not None:
                 return
 
+    def sim_time_at(self, t_monotonic: float) -> float:
+        """The physics' time at a ``time.monotonic()`` instant (since start(); after a skip
+        ahead, instants before it map as if it had not happened)."""
+        if self._t0 is None:
+            raise RuntimeError("SimRig.sim_time_at() before start()")
+        skipped = 0.0
+        for t, total in self._skips:
+            if t > t_monotonic:
+                break
+            skipped = total
+        return t_monotonic - self._t0 - skipped
+
     def catch_up(self) -> None:
         """Advance the physics to the present moment (call with ``lock`` held): whole frames
         first (their callbacks run between them: the tactile frame, the arm program), then the
@@ -441,6 +454,7 @@ class SimRig:
         if lag > self.config.max_lag_s:
             skip = int(lag / w.frame_dt_s)
             self._skipped_s += skip * w.frame_dt_s
+            self._skips.append((time.monotonic(), self._skipped_s))
             self.frames_skipped += skip
             target -= skip * w.frame_dt_s
         try:
