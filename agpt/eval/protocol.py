@@ -35,6 +35,7 @@ import numpy.typing as npt
 
 from agpt.control.config import ControllerConfig
 from agpt.control.states import STATE_CODES, State
+from agpt.demo.expert import OperatorConfig
 from agpt.eval.slip_servo import SlipServoParams
 from agpt.sim.catalog import ObjectSpec
 from agpt.sim.disturbances import Disturbance, Pour
@@ -42,14 +43,35 @@ from agpt.sim.disturbances import Disturbance, Pour
 F64 = npt.NDArray[np.float64]
 BOOL = npt.NDArray[np.bool_]
 
-CONTROLLERS: tuple[str, ...] = ("no_adapt", "he_agpt", "he_agpt_paper", "slip_servo", "expert")
+CONTROLLERS: tuple[str, ...] = (
+    "no_adapt",
+    "he_agpt",
+    "he_agpt_paper",
+    "slip_servo",
+    "expert",
+    "truth_bound",
+)
 LABELS: dict[str, str] = {
     "no_adapt": "no adaptation",
     "he_agpt": "he-AGPT",
     "he_agpt_paper": "he-AGPT (paper's law)",
     "slip_servo": "slip servo (Romano 2011)",
     "expert": "scripted expert (truth)",
+    "truth_bound": "truth bound",
 }
+#: The best a truth-driven grip reaches on this simulator and gripper: the scripted expert with
+#: the least human margin, no reaction delay beyond one frame, no perception noise, no
+#: anticipation of the disturbance, a fast force loop and the force cap up to 95 % of the crush
+#: force. It sees the load (weight, pulls, inertia) exactly; what it still misses is what the
+#: gripper's force dynamics and one frame of delay cannot follow.
+TRUTH_BOUND = OperatorConfig(
+    reaction_delay_s=(0.0, 0.0),
+    margin=(1.1, 1.1),
+    noise_rel=0.0,
+    disturbance_clamp=(0.0, 0.0),
+    tighten_tau_s=0.02,
+    force_limit_fraction=0.95,
+)
 #: The simulated gripper's force at force = 1000 (docs/simulator.md, "Why 20 N").
 MAX_FORCE_N = 20.0
 APPROACH_MM = 30.0
@@ -311,7 +333,8 @@ def _run_expert(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
     cfg = ControllerConfig()
     world = SimWorld(spec.obj, seed=spec.seed, approach_mm=0.0)
     world.connect()
-    op = ScriptedExpert(spec.obj, seed=spec.seed, frame_dt_s=world.frame_dt_s)
+    config = TRUTH_BOUND if spec.controller == "truth_bound" else None
+    op = ScriptedExpert(spec.obj, seed=spec.seed, config=config, frame_dt_s=world.frame_dt_s)
     n_max = int(spec.max_duration_s / world.frame_dt_s) + 2
     cols = {
         name: np.zeros(n_max)
@@ -432,7 +455,7 @@ def run_spec(spec: RunSpec) -> dict[str, Any]:
             f"unknown controller {spec.controller!r} (known: {', '.join(CONTROLLERS)})"
         )
     t0 = time.perf_counter()
-    if spec.controller == "expert":
+    if spec.controller in ("expert", "truth_bound"):
         series, info = _run_expert(spec)
     else:
         series, info = _run_controller(spec)

@@ -32,6 +32,7 @@ _COLOURS = {
     "he_agpt_paper": "#9467bd",
     "slip_servo": "#ff7f0e",
     "expert": "#2ca02c",
+    "truth_bound": "#8c564b",
 }
 
 

@@ -152,5 +152,21 @@ def test_tuning_refuses_test_objects() -> None:
     check_training_only(load_builtin_objects("train"))
 
 
-def test_controllers_are_the_five() -> None:
-    assert CONTROLLERS == ("no_adapt", "he_agpt", "he_agpt_paper", "slip_servo", "expert")
+def test_controllers_are_the_six() -> None:
+    assert CONTROLLERS == (
+        "no_adapt",
+        "he_agpt",
+        "he_agpt_paper",
+        "slip_servo",
+        "expert",
+        "truth_bound",
+    )
+
+
+def test_the_truth_bound_runs_the_expert_without_its_human_limits() -> None:
+    from agpt.eval.protocol import TRUTH_BOUND
+
+    obj = load_builtin_objects("test")["ink"]
+    r = run_spec(pour_spec(obj, "truth_bound", 0, rate_g_s=60.0, full_hold_s=0.3))
+    assert r["controller"] == "truth_bound" and r["outcome"] == "held"
+    assert r["expert_delay_s"] == 0.0 and TRUTH_BOUND.margin == (1.1, 1.1)

@@ -42,7 +42,9 @@ def test_config_has_no_object_fact() -> None:
 
 
 @pytest.mark.sim
-@pytest.mark.parametrize("controller", [c for c in CONTROLLERS if c != "expert"])
+@pytest.mark.parametrize(
+    "controller", [c for c in CONTROLLERS if c not in ("expert", "truth_bound")]
+)
 def test_evaluation_builds_controllers_from_the_width_only(
     controller: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
