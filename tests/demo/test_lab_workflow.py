@@ -239,7 +239,7 @@ def test_build_gives_the_expected_labels(lab: dict[str, Any], built: dict[str, A
     assert ig.num_rows == 2 * 10 and ad.num_rows == 2 * 14
     assert st.num_rows == 2 * (3 + 4 + 15)
     for e, ep in info.items():
-        marks = {m["kind"]: m["frame"] for m in ep["marks"]}
+        marks = {m["kind"]: m["frame"] for m in reversed(ep["marks"])}  # the first of a kind
         table = episodes.episode(e)
         opening = table.column("observation.opening").to_numpy()
         seg = np.array(table.column("label.segment").to_pylist())
@@ -251,7 +251,8 @@ def test_build_gives_the_expected_labels(lab: dict[str, Any], built: dict[str, A
                 int(opening[marks["stable"]])
             }
             f = rows.column("frame_index").to_numpy()
-            assert f.min() == max(m["frame"] for m in ep["marks"] if m["kind"] == "contact")
+            contacts = [m["frame"] for m in ep["marks"] if m["kind"] == "contact"]
+            assert f.min() == max(c for c in contacts if c <= marks["stable"])
             assert f.max() == marks["stable"]
             srows = st.filter(st.column("episode_index").to_numpy() == e)
             assert set(srows.column("label.stable").to_pylist()) == {1}
@@ -268,7 +269,10 @@ def test_build_gives_the_expected_labels(lab: dict[str, Any], built: dict[str, A
             srows = st.filter(st.column("episode_index").to_numpy() == e)
             assert srows.num_rows == 15
             assert set(srows.column("label.stable").to_pylist()) == {0}
-            assert (seg[marks["contact"] : marks["slipped"] + 1] == "drop").all()
+            contacts = [m["frame"] for m in ep["marks"] if m["kind"] == "contact"]
+            start = max(c for c in contacts if c <= marks["slipped"])
+            assert (seg[start : marks["slipped"] + 1] == "drop").all()
+            assert (seg[:start] == "").all()
 
 
 def test_train_and_run_the_lab_models_on_hardware(
