@@ -28,6 +28,10 @@ half of the run); and the loop rate and overruns over all episodes.
     python tools/soak_hw.py --minutes 30 --json build/soak/soak_hw.json
     python tools/soak_hw.py --seconds 60                 # what CI runs (tests/hardware)
 
+The budgets default to this shared box's (``SHARED_BOX_*``); ``--watchdog-ms 50 --stale-ms 300``
+runs the shipped lab-PC ones. The report gives the worst tactile-frame and gripper-state ages
+per episode, the figures the budgets are sized from.
+
 Exit code 0 when every episode ended as expected, with no traceback and flat memory.
 """
 
@@ -56,6 +60,13 @@ FAULTS = (
     "clean",
 )
 RIDE_THROUGH = frozenset({"crc_burst", "silence_200ms", "clean"})
+#: Budgets for this shared 2-core box, where the emulated devices (MuJoCo, four device threads)
+#: run beside the controller and other jobs stall a thread for 100-300 ms now and then (a real
+#: adapter is not starved by the host): the tactile watchdog and the gripper staleness limit /
+#: miss budget. The shipped ones (50 ms, 300 ms / 48 ticks) are sized for a lab PC and real
+#: adapters (docs/hardware.md §6).
+SHARED_BOX_WATCHDOG_MS = 300.0
+SHARED_BOX_STALE_MS = 700.0
 #: Resident memory may grow this much over the second half of the run and still count as flat.
 FLAT_MIB = 8.0
 
@@ -75,6 +86,10 @@ class Episode:
     driver_retries: int = 0
     write_failures: int = 0
     worst_gap_ms: float = 0.0
+    #: The oldest gripper state a tick was given, and the oldest tactile frame a tick ended with
+    #: (what the staleness limit and the watchdog are measured against; ms).
+    max_state_age_ms: float = 0.0
+    max_tactile_age_ms: float = 0.0
     injected: dict[str, int] = field(default_factory=dict)
     rss_mib: float = 0.0
     wall_s: float = 0.0
@@ -101,7 +116,10 @@ class Soak:
         from agpt.hardware.link import LinkConfig
 
         self.cfg = ControllerConfig(watchdog_ms=args.watchdog_ms)
-        self.link = LinkConfig() if args.stale_ms is None else LinkConfig(stale_ms=args.stale_ms)
+        budget = args.miss_budget_ticks
+        if budget is None:  # the same time as the staleness limit, in ticks
+            budget = round(args.stale_ms * self.cfg.rate_hz / 1000.0)
+        self.link = LinkConfig(stale_ms=args.stale_ms, miss_budget_ticks=budget)
         self.episodes: list[Episode] = []
         self.tracebacks: list[str] = []
         self._previous_hook = threading.excepthook
@@ -197,6 +215,8 @@ class Soak:
             ep.driver_retries = int(gl.get("driver_retries", 0))
             ep.write_failures = int(gl.get("write_failures", 0))
             ep.worst_gap_ms = float(gl.get("worst_gap_ms", 0.0))
+            ep.max_state_age_ms = float(gl.get("max_age_ms", 0.0))
+            ep.max_tactile_age_ms = float(summary.link.get("tactile", {}).get("worst_age_ms", 0.0))
             ep.injected = {
                 f"{where}.{kind}": n
                 for where, inj in (("modbus", rig.gripper_faults), ("tactile", rig.tactile_faults))
@@ -324,6 +344,7 @@ class Soak:
             "seconds": self.args.seconds,
             "watchdog_ms": self.cfg.watchdog_ms,
             "stale_ms": self.link.stale_ms,
+            "miss_budget_ticks": self.link.miss_budget_ticks,
             "load_average": {
                 "mean": sum(e.load for e in eps) / len(eps) if eps else 0.0,
                 "max": max((e.load for e in eps), default=0.0),
@@ -354,14 +375,39 @@ class Soak:
                 "write_failures": sum(e.write_failures for e in eps),
                 "worst_gap_ms": max((e.worst_gap_ms for e in eps), default=0.0),
             },
+            # The stalls the budgets must ride through: per episode, the oldest state / frame a
+            # tick was given, over the episodes with no fault of that device injected.
+            "stalls": stall_figures(eps),
             "episodes_detail": [asdict(e) for e in eps],
         }
+
+
+def stall_figures(eps: list[Episode]) -> dict[str, Any]:
+    """Percentiles of the per-episode worst ages (ms), from the episodes where the device in
+    question had no fault injected (a stalled stream's age is the fault, not a stall)."""
+    tactile_clean = [e.max_tactile_age_ms for e in eps if "tactile" not in e.fault]
+    gripper_clean = [
+        e.max_state_age_ms
+        for e in eps
+        if e.fault not in ("silence_200ms", "crc_burst", "gripper_vanish", "device_fault")
+    ]
+    out: dict[str, Any] = {}
+    for name, values in (("tactile_age_ms", tactile_clean), ("state_age_ms", gripper_clean)):
+        v = sorted(values)
+        out[name] = {
+            "episodes": len(v),
+            "median": v[len(v) // 2] if v else 0.0,
+            "p99": v[min(len(v) - 1, int(0.99 * len(v)))] if v else 0.0,
+            "max": v[-1] if v else 0.0,
+        }
+    return out
 
 
 def format_report(r: dict[str, Any]) -> str:
     lines = [
         f"soak: {r['episodes']} episodes in {r['seconds']:.0f} s "
-        f"(watchdog {r['watchdog_ms']:g} ms, gripper staleness limit {r['stale_ms']:g} ms; "
+        f"(watchdog {r['watchdog_ms']:g} ms, gripper staleness limit {r['stale_ms']:g} ms, "
+        f"miss budget {r['miss_budget_ticks']} ticks; "
         f"load average {r['load_average']['mean']:.1f} mean, {r['load_average']['max']:.1f} max): "
         + ("OK" if r["ok"] else "FAILED"),
     ]
@@ -379,6 +425,13 @@ def format_report(r: dict[str, Any]) -> str:
         f"{link['driver_retries']} retries, {link['write_failures']} failed writes, worst gap "
         f"{link['worst_gap_ms']:.0f} ms"
     )
+    st = r["stalls"]
+    ta, sa = st["tactile_age_ms"], st["state_age_ms"]
+    lines.append(
+        f"  worst per episode (no fault on that device): tactile frame {ta['median']:.0f} ms "
+        f"median, {ta['p99']:.0f} ms p99, {ta['max']:.0f} ms max; gripper state "
+        f"{sa['median']:.0f} / {sa['p99']:.0f} / {sa['max']:.0f} ms"
+    )
     return "\n".join(lines)
 
 
@@ -393,14 +446,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--watchdog-ms",
         type=float,
-        default=100.0,
-        help="tactile watchdog (the emulator shares this 2-core box; the shipped 50 ms is for a "
-        "lab PC)",
+        default=SHARED_BOX_WATCHDOG_MS,
+        help="tactile watchdog (default %(default)g ms: the emulator shares this 2-core box with "
+        "the controller and other jobs; the shipped 50 ms is for a lab PC, docs/hardware.md §6)",
     )
     p.add_argument(
         "--stale-ms",
         type=float,
-        help="gripper staleness limit (default: the shipped LinkConfig's, 300 ms)",
+        default=SHARED_BOX_STALE_MS,
+        help="gripper staleness limit (default %(default)g ms, this box; shipped: 300 ms)",
+    )
+    p.add_argument(
+        "--miss-budget-ticks",
+        type=int,
+        help="consecutive failed-read ticks before FAULT (default: --stale-ms in ticks)",
     )
     p.add_argument("--json", type=Path, help="write the report here")
     p.add_argument("--quiet", action="store_true", help="no line per episode")

@@ -6,9 +6,12 @@ RTU) behind the same contract, so that the control loop never waits for the bus:
 * an I/O thread reads the state block once per control period and writes the newest command as
   soon as there is one (a command that arrives while the bus is busy waits for the current
   transaction, at most one call budget). The reads are phased to the control loop: each one
-  starts a round trip (measured, plus ``READ_GUARD_S``) before the tick it is for, so the tick
-  gets a state one round trip old (a few ms) rather than anything up to a period more, and the
-  bus is free for the tick's command;
+  starts a round trip (measured) plus a guard before the tick it is for, so the tick gets a
+  state one round trip old (a few ms) rather than anything up to a period more, and the bus is
+  free for the tick's command. The guard adapts to the host: a read that ends after its tick
+  (the thread woke late) widens it by ``GUARD_STEP_S``, every one on time narrows it by a
+  fiftieth of that, down to ``READ_GUARD_S`` (about 2 % of the reads late; a read delayed by a
+  write is not counted: the bus, not the host, made it late);
 * ``read_state()`` returns the newest good state without blocking; ``command()`` hands the
   newest command to the thread and returns at once (newest wins: a command replaced by a newer
   one before the thread got to it is counted in ``stats.superseded``, never dropped silently);
@@ -40,8 +43,10 @@ from typing import Any
 from agpt.hardware.base import Gripper, GripperCommand, GripperState
 from agpt.hardware.errors import DeviceDisconnected, HardwareError
 
-#: A phased read is due this long before the tick on top of its measured round trip.
+#: A phased read is due at least this long before its tick on top of its measured round trip.
 READ_GUARD_S = 0.0008
+#: ... and the guard widens by this for every read that ended after its tick.
+GUARD_STEP_S = 0.0005
 
 
 class StaleState(HardwareError):
@@ -165,6 +170,8 @@ class GripperLink(Gripper):
         self._reads_seen = 0  # stats.reads at the previous read_state() call
         self._tick_t: float | None = None  # time.monotonic() of the newest read_state() call
         self._rtt_s = 0.004  # a state read's round trip (moving average of the good ones)
+        self._guard_s = READ_GUARD_S  # adapted (see the module docstring)
+        self._read_for: float | None = None  # the tick the scheduled read is for
         self._miss_run = 0
         self.error: DeviceDisconnected | None = None
         #: Every command handed over, newest last (bounded): (time.monotonic(), command,
@@ -291,10 +298,22 @@ class GripperLink(Gripper):
         call); once per period from the previous one while no loop is ticking."""
         tick, period = self._tick_t, self.tick_s
         if tick is None or now - tick > 4.0 * period:
+            self._read_for = None
             return max(previous + period, now)
-        lead = min(self._rtt_s + READ_GUARD_S, 0.8 * period)
+        lead = min(self._rtt_s + self._guard_s, 0.8 * period)
         k = int((now + lead - tick) // period) + 1
-        return tick + k * period - lead
+        self._read_for = tick + k * period
+        return self._read_for - lead
+
+    def _adapt_guard(self, done: float, delayed_by_write: bool) -> None:
+        """A phased read ended at ``done``: widen the guard if that was after its tick."""
+        target = self._read_for
+        if target is None or delayed_by_write:
+            return
+        if done > target:
+            self._guard_s = min(self._guard_s + GUARD_STEP_S, 0.4 * self.tick_s)
+        else:
+            self._guard_s = max(self._guard_s - GUARD_STEP_S / 50.0, READ_GUARD_S)
 
     def _run(self) -> None:
         drv = self.driver
@@ -363,7 +382,9 @@ class GripperLink(Gripper):
                         st.reads += 1
                         rtt = min(time.monotonic() - now, self.tick_s)
                         self._rtt_s += 0.05 * (rtt - self._rtt_s)
-                    next_read = self._next_read(next_read, time.monotonic())
+                    done = time.monotonic()
+                    self._adapt_guard(done, cmd is not None or bool(ops))
+                    next_read = self._next_read(next_read, done)
                     if counters is not None:
                         st.driver_retries = int(counters.get("retries", 0))
                 with self._cond:

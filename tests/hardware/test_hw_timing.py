@@ -17,7 +17,7 @@ import pytest
 from agpt.control.backend import TactileSync
 from agpt.hardware.base import TactileFrame
 from agpt.hardware.emulated.tactile_board import TactileBoardEmulator
-from agpt.hardware.link import READ_GUARD_S, GripperLink, LinkConfig
+from agpt.hardware.link import GUARD_STEP_S, READ_GUARD_S, GripperLink, LinkConfig
 from agpt.hardware.tactile import SerialTactileSensor
 
 P = 1.0 / 160.0
@@ -95,8 +95,8 @@ def test_tactile_sync_leaves_a_board_at_another_rate_alone() -> None:
 
 def test_gripper_reads_are_phased_to_end_before_the_tick() -> None:
     link = GripperLink.__new__(GripperLink)  # only the schedule: no driver, no thread
-    link.tick_s, link._rtt_s = P, 0.003
-    link._tick_t = None
+    link.tick_s, link._rtt_s, link._guard_s = P, 0.003, READ_GUARD_S
+    link._tick_t = link._read_for = None
     # No loop yet: one read per period.
     assert link._next_read(10.0, 10.001) == pytest.approx(10.0 + P)
     # The loop ticked at 20.0: the next read starts a round trip plus the guard before 20.0 + P.
@@ -105,6 +105,17 @@ def test_gripper_reads_are_phased_to_end_before_the_tick() -> None:
     assert link._next_read(0.0, 20.0005) == pytest.approx(20.0 + P - lead)
     # A read that ended just before the tick: the next one is for the tick after.
     assert link._next_read(0.0, 20.0 + P - 0.0005) == pytest.approx(20.0 + 2 * P - lead)
+    # A read that ended after its tick (the thread woke late) widens the guard; reads on time
+    # narrow it again, never below READ_GUARD_S; a read the bus delayed (a write) counts not.
+    link._next_read(0.0, 20.0005)
+    link._adapt_guard(20.0 + P + 0.0001, delayed_by_write=False)
+    assert link._guard_s == pytest.approx(READ_GUARD_S + GUARD_STEP_S)
+    assert link._next_read(0.0, 20.0005) == pytest.approx(20.0 + P - lead - GUARD_STEP_S)
+    link._adapt_guard(20.0 + P + 0.0001, delayed_by_write=True)
+    assert link._guard_s == pytest.approx(READ_GUARD_S + GUARD_STEP_S)
+    for _ in range(200):
+        link._adapt_guard(20.0 + P - 0.0001, delayed_by_write=False)
+    assert link._guard_s == pytest.approx(READ_GUARD_S)
     # The loop stopped ticking: back to one read per period.
     assert link._next_read(30.0, 20.1) == pytest.approx(30.0 + P)
     assert LinkConfig().tactile_phase == 0.7

@@ -24,21 +24,9 @@ def test_soak_60s(tmp_path: Path) -> None:
     assert MODELS_DIR.exists()
     out = tmp_path / "soak.json"
     proc = subprocess.run(
-        # Budgets sized for a shared CI box (as in test_e2e_sim_rig: other jobs stall threads
-        # for 100-600 ms there); the README's 30-minute run uses the lab figures.
-        [
-            sys.executable,
-            str(TOOL),
-            "--seconds",
-            "60",
-            "--quiet",
-            "--json",
-            str(out),
-            "--watchdog-ms",
-            "300",
-            "--stale-ms",
-            "700",
-        ],
+        # The tool's budgets are this shared box's (other jobs stall threads for 100-300 ms);
+        # the README's 30-minute run uses the same.
+        [sys.executable, str(TOOL), "--seconds", "60", "--quiet", "--json", str(out)],
         capture_output=True,
         text=True,
         timeout=300,
