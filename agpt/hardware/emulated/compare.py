@@ -19,6 +19,8 @@ path's model of the same devices:
 
     python -m agpt.hardware.emulated.compare --object milk_bottle --seeds 0,1,2
     python -m agpt.hardware.emulated.compare --object wine_bottle --json build/compare.json
+    python -m agpt.hardware.emulated.compare --object milk_bottle --seeds 0,1,2 --sim-only \
+        --sim-status-age 0.75     # the simulator path with a state as old as the link's
 
 The hardware runs are real time: run them on a quiet machine (the load average is printed).
 """
@@ -186,6 +188,54 @@ def _hardware_run(
     return outcome, rig.max_mass_held_g, t
 
 
+class _AgedGripper:
+    """The simulator path's gripper with its state ``frames`` old (0..1 of a frame: the opening
+    and force between the last two ticks' readings, as a Modbus read that long before the tick
+    would give them). A diagnostic: the simulator path's own state is of the tick's instant."""
+
+    def __init__(self, inner: Any, frames: float) -> None:
+        self._inner = inner
+        self._frames = frames
+        self._previous: Any = None
+        self.max_force_n = inner.max_force_n
+        self.stroke_mm = inner.stroke_mm
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+    def read_state(self) -> Any:
+        from dataclasses import replace
+
+        now = self._inner.read_state()
+        before = self._previous if self._previous is not None else now
+        self._previous = now
+        f = self._frames
+        force = round(f * before.force + (1.0 - f) * now.force)
+        return replace(
+            now,
+            opening=round(f * before.opening + (1.0 - f) * now.opening),
+            force=force,
+            force_n=force * self.max_force_n / 1000.0,
+        )
+
+
+def _simulator_run(episode: Any, cfg: Any, engine: Any, status_age_frames: float) -> Any:
+    from agpt.control.episode import make_sim
+    from agpt.control.loop import Controller
+
+    world, backend = make_sim(episode)
+    if status_age_frames > 0.0:
+        backend.gripper = _AgedGripper(world.gripper, status_age_frames)  # type: ignore[assignment]
+    ctrl = Controller(
+        backend,
+        engine,
+        cfg,
+        object_width_mm=world.object.width_mm,
+        max_ticks=int(episode.duration_s * cfg.rate_hz) + 16,
+    )
+    return ctrl.run(episode.duration_s)
+
+
 def compare(
     object_name: str,
     seeds: Sequence[int],
@@ -194,11 +244,14 @@ def compare(
     duration_s: float = 12.0,
     watchdog_ms: float = 300.0,
     stale_ms: float = 700.0,
+    hardware: bool = True,
+    sim_status_age_frames: float = 0.0,
 ) -> list[SeedResult]:
     """The same pour on both paths for each seed (budgets sized for a shared box: the
-    comparison is about the grasp, not the link budget)."""
+    comparison is about the grasp, not the link budget). ``hardware=False``: the simulator
+    path only; ``sim_status_age_frames``: its gripper state that old (a diagnostic)."""
     from agpt.control.config import ControllerConfig
-    from agpt.control.episode import SimEpisode, load_engine, run_sim_episode
+    from agpt.control.episode import SimEpisode, load_engine
     from agpt.hardware.link import LinkConfig
     from agpt.sim.disturbances import Pour
 
@@ -214,10 +267,12 @@ def compare(
             seed=seed,
             duration_s=duration_s,
         )
-        _, sim = run_sim_episode(episode, cfg, engine)
-        hw_outcome, hw_mass, timing = _hardware_run(
-            object_name, seed, pour_g_s, duration_s, cfg, engine, link
-        )
+        sim = _simulator_run(episode, cfg, engine, sim_status_age_frames)
+        hw_outcome, hw_mass, timing = "-", None, PathTiming()
+        if hardware:
+            hw_outcome, hw_mass, timing = _hardware_run(
+                object_name, seed, pour_g_s, duration_s, cfg, engine, link
+            )
         out.append(
             SeedResult(
                 seed,
@@ -261,19 +316,45 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--pour", type=float, default=25.0, help="g/s from 1 s after the lift")
     p.add_argument("--duration", type=float, default=12.0, help="s per run")
     p.add_argument("--json", type=Path, help="write the results here")
+    p.add_argument(
+        "--sim-only", action="store_true", help="the simulator path only (no real-time runs)"
+    )
+    p.add_argument(
+        "--sim-status-age",
+        type=float,
+        default=0.0,
+        metavar="FRAMES",
+        help="diagnostic: the simulator path's gripper state this many frames old (0..1; the "
+        "hardware path's is one Modbus round trip, ~0.75 of a frame here)",
+    )
     args = p.parse_args(argv)
+    if not 0.0 <= args.sim_status_age <= 1.0:
+        print("--sim-status-age wants 0..1 frames", file=sys.stderr)
+        return 2
     try:
         seeds = [int(s) for s in args.seeds.split(",")]
     except ValueError:
         print(f"--seeds wants integers, got {args.seeds!r}", file=sys.stderr)
         return 2
-    results = compare(args.object, seeds, pour_g_s=args.pour, duration_s=args.duration)
-    print(f"same pour, {args.object}, {args.pour:g} g/s, {args.duration:g} s:")
+    results = compare(
+        args.object,
+        seeds,
+        pour_g_s=args.pour,
+        duration_s=args.duration,
+        hardware=not args.sim_only,
+        sim_status_age_frames=args.sim_status_age,
+    )
+    age = f", simulator-path state {args.sim_status_age:g} frame old" if args.sim_status_age else ""
+    print(f"same pour, {args.object}, {args.pour:g} g/s, {args.duration:g} s{age}:")
     for r in results:
-        print(format_result(r))
+        if args.sim_only:
+            m = f"{r.sim_mass_g:.1f} g" if r.sim_mass_g is not None else "-"
+            print(f"seed {r.seed}: simulator path {r.sim_outcome} {m}")
+        else:
+            print(format_result(r))
     sims = [r.sim_mass_g for r in results if r.sim_mass_g is not None]
     hws = [r.hw_mass_g for r in results if r.hw_mass_g is not None]
-    if sims and hws:
+    if sims and hws and not args.sim_only:
         s, h = float(np.mean(sims)), float(np.mean(hws))
         same = all(r.sim_outcome == r.hw_outcome for r in results)
         print(
