@@ -61,16 +61,20 @@ LABELS: dict[str, str] = {
 }
 #: The best a truth-driven grip reaches on this simulator and gripper: the scripted expert with
 #: the least human margin, no reaction delay beyond one frame, no perception noise, no
-#: anticipation of the disturbance, a fast force loop and the force cap up to 95 % of the crush
-#: force. It sees the load (weight, pulls, inertia) exactly; what it still misses is what the
-#: gripper's force dynamics and one frame of delay cannot follow.
+#: anticipation of the disturbance, a fast force loop both ways, no force floor of its own and
+#: the force cap up to 95 % of the crush force. It sees the load (weight, pulls, inertia)
+#: exactly; what it still misses is what the gripper's force dynamics and one frame of delay
+#: cannot follow (docs/evaluation.md, "Controllers").
 TRUTH_BOUND = OperatorConfig(
     reaction_delay_s=(0.0, 0.0),
     margin=(1.1, 1.1),
     noise_rel=0.0,
     disturbance_clamp=(0.0, 0.0),
     tighten_tau_s=0.02,
+    loosen_tau_s=0.05,
+    loosen_hold_tau_s=0.05,
     force_limit_fraction=0.95,
+    force_floor_n=0.02,  # one force unit: no floor of its own
 )
 #: The simulated gripper's force at force = 1000 (docs/simulator.md, "Why 20 N").
 MAX_FORCE_N = 20.0

@@ -299,6 +299,49 @@ def acceptance(table1: list[dict[str, Any]], suite: dict[str, Any] | None) -> li
     return out
 
 
+_BOUND = "truth_bound"
+
+
+def _bound_initial(runs: list[dict[str, Any]]) -> str:
+    """What the truth bound reaches on the initial grasp ('' when it was not run)."""
+    g = initial_grasp_summary(runs, _BOUND)
+    if not g["runs"]:
+        return ""
+    vals = [v for v in g["per_object"].values() if v is not None]
+    return f" (truth bound: {_fmt(min(vals))}-{_fmt(max(vals))}x)" if vals else ""
+
+
+def _bound_pour(table1: list[dict[str, Any]]) -> str:
+    fr = [
+        r["controllers"][_BOUND]["held_mean_g"] / r["limit_g"]
+        for r in table1
+        if r["controllers"].get(_BOUND, {}).get("held_mean_g") is not None
+    ]
+    if not fr:
+        return ""
+    return f" (truth bound: mean {100 * float(np.mean(fr)):.0f} %, worst {100 * min(fr):.0f} %)"
+
+
+def _bound_economy(runs: list[dict[str, Any]]) -> str:
+    e = economy(runs, _BOUND)
+    if not e["runs"]:
+        return ""
+    return (
+        f" (truth bound: mean {_fmt(e['mean_force_ratio'])}x, worst {e['worst_object']} "
+        f"{_fmt(e['worst_force_ratio'])}x, excess {_fmt(e['excess_force_n'])} N)"
+    )
+
+
+def _bound_suite(suite: dict[str, Any]) -> str:
+    b = suite["per_controller"].get(_BOUND)
+    if not b:
+        return ""
+    return (
+        f" (truth bound: {b['drops_below_limit']} drops, median reaction "
+        f"{_fmt(b['reaction_s_median'], 3)} s)"
+    )
+
+
 def acceptance_load_tracking(
     table1: list[dict[str, Any]], suite: dict[str, Any] | None, runs: list[dict[str, Any]]
 ) -> list[dict[str, Any]]:
@@ -323,7 +366,8 @@ def acceptance_load_tracking(
             (not over and share >= 0.99) if g["per_object"] else None,
             "grip / minimum at the first hold: "
             + ", ".join(f"{o} {_fmt(v)}" for o, v in g["per_object"].items())
-            + f"; lift without slip or drop {100 * share:.0f} % of {g['runs']} runs",
+            + f"; lift without slip or drop {100 * share:.0f} % of {g['runs']} runs"
+            + _bound_initial(runs),
         )
     rows = [r for r in table1 if r["controllers"].get("he_agpt", {}).get("held_mean_g") is not None]
     if rows:
@@ -337,7 +381,8 @@ def acceptance_load_tracking(
             mean_fr >= 0.95 and min(fr.values()) >= 0.90 and crushed == 0,
             f"mean {100 * mean_fr:.0f} %; "
             + ", ".join(f"{o} {100 * v:.0f} %" for o, v in fr.items())
-            + f"; crushed runs {crushed}",
+            + f"; crushed runs {crushed}"
+            + _bound_pour(table1),
         )
     e = economy(runs, "he_agpt")
     if e["runs"]:
@@ -354,7 +399,8 @@ def acceptance_load_tracking(
             "object above 1.6x, mean excess at most 0.6 N",
             ok,
             f"mean {_fmt(e['mean_force_ratio'])}x, worst {e['worst_object']} "
-            f"{_fmt(e['worst_force_ratio'])}x, excess {_fmt(e['excess_force_n'])} N",
+            f"{_fmt(e['worst_force_ratio'])}x, excess {_fmt(e['excess_force_n'])} N"
+            + _bound_economy(runs),
         )
         rec = e["adapt_recovered"] / e["adapt_entered"] if e["adapt_entered"] else None
         if suite and "he_agpt" in suite["per_controller"]:
@@ -376,7 +422,8 @@ def acceptance_load_tracking(
                 f"{s['below_limit_runs']} below-limit runs; ADAPT -> HOLD "
                 f"{e['adapt_recovered']}/{e['adapt_entered']}; median reaction "
                 f"{_fmt(react, 3)} s from the onset, "
-                f"{_fmt(s.get('slip_reaction_s_median'), 3)} s from the first slip",
+                f"{_fmt(s.get('slip_reaction_s_median'), 3)} s from the first slip"
+                + _bound_suite(suite),
             )
     # Side by side: he-AGPT ahead of the others on drops and grip force, 90 % of the expert.
     others = [c for c in ("he_agpt_paper", "slip_servo", "no_adapt") if c in ctrls]
