@@ -41,9 +41,9 @@ def test_wine_bottle_adaptation_keeps_what_the_plain_grasp_drops() -> None:
 
 @pytest.mark.slow
 def test_milk_bottle_adaptation_holds_more_water() -> None:
-    """No object fact reaches the controller: the bottle's crush limit is sensed (the knee of its
-    softening wall), not given. Measured with the shipped models at 25 g/s: 167 g adapted against
-    66 g held without adaptation."""
+    """No object fact reaches the controller: the bottle's crush limit is sensed (the vertex of
+    its force-squeeze curve), not given. Measured with the shipped models at 25 g/s: 215 g
+    adapted (its limit is 211 g) against 66 g held without adaptation."""
     held_hold, outcome_hold = _pour("milk_bottle", adapt=False)
     held_adapt, outcome_adapt = _pour("milk_bottle", adapt=True)
     assert held_adapt > held_hold * 1.5, (held_hold, held_adapt)
