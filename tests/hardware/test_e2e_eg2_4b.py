@@ -188,12 +188,13 @@ def test_same_grasp_over_both_protocols(make_rig: Callable[..., Any], engine: An
     Both close on the object with the EG2-4B1's least force threshold (50; the shipped
     close_force 40 is raised to it on that protocol). Runs are real time, so which tick sees the
     contact varies, and with it the initial grasp's opening by a unit or two either way, on
-    either protocol; one unit moves the milk bottle's hold by ~7 % (70-85 g over Modbus alone).
-    So the held masses are compared per initial grasp opening, over interleaved pairs of runs
-    until an opening has come up on both (at most 5 pairs)."""
+    either protocol; one unit moves the milk bottle's hold by ~7-12 %, and two may leave it too
+    loose to lift at all (0 g held). So the outcomes, the states and the held masses are compared
+    per initial grasp opening, over interleaved pairs of runs until an opening has come up on
+    both (at most 5 pairs)."""
     held: dict[str, dict[int, list[float]]] = {EG2_4C2.name: {}, EG2_4B1.name: {}}
-    outcomes = set()
-    states = set()
+    outcomes: dict[int, set[bool]] = {}
+    states: dict[int, set[tuple[str, ...]]] = {}
     for _ in range(5):
         for profile in (EG2_4C2, EG2_4B1):
             rig = make_rig(profile, **COMPARE)
@@ -203,9 +204,10 @@ def test_same_grasp_over_both_protocols(make_rig: Callable[..., Any], engine: An
             assert run.summary.fault_reason == "", (profile.name, run.summary.format())
             assert rig.setpoint_writes(), profile.name  # commands reached the device
             assert rig.error is None
-            held[profile.name].setdefault(run.grasp_opening(), []).append(run.held_g)
-            outcomes.add(rig.truth().dropped)
-            states.add(tuple(run.states()))
+            opening = run.grasp_opening()
+            held[profile.name].setdefault(opening, []).append(run.held_g)
+            outcomes.setdefault(opening, set()).add(rig.truth().dropped)
+            states.setdefault(opening, set()).add(tuple(run.states()))
             if profile is EG2_4B1:
                 counters = run.gripper.counters  # type: ignore[attr-defined]
                 assert counters["refusals"] == 0, counters
@@ -218,9 +220,10 @@ def test_same_grasp_over_both_protocols(make_rig: Callable[..., Any], engine: An
         for name, d in held.items()
     )
     print(figures)
-    assert len(outcomes) == 1 and len(states) == 1, figures  # the same outcome every run
     assert common, figures
     for o in common:
+        # The same initial grasp: the same outcome and states on both protocols, every run.
+        assert len(outcomes[o]) == 1 and len(states[o]) == 1, (o, figures)
         m = float(np.mean(held[EG2_4C2.name][o]))
         b = float(np.mean(held[EG2_4B1.name][o]))
         assert m > 0 and abs(b - m) <= 0.05 * m, figures

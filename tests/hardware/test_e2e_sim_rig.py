@@ -799,20 +799,23 @@ def test_same_pour_on_the_hardware_and_the_simulator_path(
     make_rig: Callable[..., Any], engine: Any, object_name: str, seeds: tuple[int, ...]
 ) -> None:
     """Per seed: 25 g/s from 1 s after the lift, 12 s, the shipped controller with adaptation,
-    the arm moved over the arm link as on the simulator; the same outcome on both paths, and the
-    held mass (the emulator's truth against the simulator path's) within 10 % over the seeds.
+    the arm moved over the arm link as on the simulator; the same outcome as on the simulator
+    path, and the held mass (the emulator's truth) within 10 % of it over the seeds.
 
-    The milk bottle's mass at the drop is compared over three seeds, not per seed: it depends on
-    sub-millisecond timing on the simulator path itself (docs/hardware.md §7: a gripper state a
-    few ms old moves it by 10-20 % on one seed), and the hardware path's state is always one
-    Modbus round trip old."""
+    The held mass's reference is the simulator path with its gripper state as old as the link's
+    (one Modbus round trip, compare.LINK_STATUS_AGE_FRAMES; for the rigid wine bottle that makes
+    no difference). The simulator path's own gripper state is of the tick's instant, which no
+    serial link can give: the initial grasp takes the opening at the contact tick, one unit of
+    it is 12 % of the milk bottle's lift force, and the milk bottle's mass at the drop moves by
+    up to 15 % with it (docs/hardware.md §7; the figures against both are printed, -s)."""
     from agpt.control.config import ControllerConfig
-    from agpt.control.episode import SimEpisode, run_sim_episode
+    from agpt.control.episode import SimEpisode
+    from agpt.hardware.emulated.compare import LINK_STATUS_AGE_FRAMES, simulator_run
     from agpt.sim.disturbances import Pour
 
     cfg = ControllerConfig(watchdog_ms=WATCHDOG_MS)
     n_ticks = int(12.0 * cfg.rate_hz)
-    sim_mass, hw_mass, report = [], [], []
+    sim_mass, aged_mass, hw_mass, report = [], [], [], []
     for seed in seeds:
         episode = SimEpisode(
             object_name,
@@ -821,7 +824,8 @@ def test_same_pour_on_the_hardware_and_the_simulator_path(
             seed=seed,
             duration_s=12.0,
         )
-        _, sim = run_sim_episode(episode, cfg, engine)
+        sim = simulator_run(episode, cfg, engine)
+        aged = simulator_run(episode, cfg, engine, LINK_STATUS_AGE_FRAMES)
         rig = make_rig(
             object_name=object_name,
             arm="link",
@@ -845,16 +849,23 @@ def test_same_pour_on_the_hardware_and_the_simulator_path(
         # truth can (the simulator path's summary reads the same truth).
         hw_outcome = "dropped" if truth.dropped else hw.outcome
         report.append(
-            f"seed {seed}: simulator {sim.outcome} {sim.max_mass_held_g} g, hardware path "
-            f"{hw_outcome} {rig.max_mass_held_g} g"
+            f"seed {seed}: simulator path {sim.outcome} {sim.max_mass_held_g} g (state of the "
+            f"link's age: {aged.outcome} {aged.max_mass_held_g} g); hardware path {hw_outcome} "
+            f"{rig.max_mass_held_g} g"
         )
-        assert hw_outcome == sim.outcome, (report, sim.format(), hw.format())
-        assert sim.max_mass_held_g is not None and rig.max_mass_held_g is not None, report
+        assert hw_outcome == sim.outcome == aged.outcome, (report, sim.format(), hw.format())
+        assert None not in (sim.max_mass_held_g, aged.max_mass_held_g, rig.max_mass_held_g)
         sim_mass.append(sim.max_mass_held_g)
+        aged_mass.append(aged.max_mass_held_g)
         hw_mass.append(rig.max_mass_held_g)
         # The arm moved as on the simulator: approach, lift, and the pour started at the lift.
         names = [e.name for e in rig.events]
         assert names[:5] == ["start", "arm", "arm", "lift", "lifted"] and "pour" in names
-    sim_mean, hw_mean = float(np.mean(sim_mass)), float(np.mean(hw_mass))
+    sim_mean, aged_mean, hw_mean = (float(np.mean(v)) for v in (sim_mass, aged_mass, hw_mass))
+    report.append(
+        f"mean: simulator path {sim_mean:.1f} g ({aged_mean:.1f} g with the link's state age), "
+        f"hardware path {hw_mean:.1f} g ({100 * (hw_mean / sim_mean - 1):+.1f} %, "
+        f"{100 * (hw_mean / aged_mean - 1):+.1f} %)"
+    )
     print("\n".join([f"same pour, {object_name}:", *report]))  # shown with pytest -s
-    assert abs(hw_mean - sim_mean) <= 0.10 * sim_mean, report
+    assert abs(hw_mean - aged_mean) <= 0.10 * aged_mean, report

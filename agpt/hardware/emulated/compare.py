@@ -188,6 +188,11 @@ def _hardware_run(
     return outcome, rig.max_mass_held_g, t
 
 
+#: The hardware path's gripper state at the tick, in frames: 4.6-4.7 ms (median; this emulator,
+#: phased reads) of the 6.25 ms frame.
+LINK_STATUS_AGE_FRAMES = 0.75
+
+
 class _AgedGripper:
     """The simulator path's gripper with its state ``frames`` old (0..1 of a frame: the opening
     and force between the last two ticks' readings, as a Modbus read that long before the tick
@@ -219,7 +224,9 @@ class _AgedGripper:
         )
 
 
-def _simulator_run(episode: Any, cfg: Any, engine: Any, status_age_frames: float) -> Any:
+def simulator_run(episode: Any, cfg: Any, engine: Any, status_age_frames: float = 0.0) -> Any:
+    """One simulator-path episode (as run_sim_episode), its gripper state ``status_age_frames``
+    old (0: the tick's instant, the simulator path's own); the EpisodeSummary."""
     from agpt.control.episode import make_sim
     from agpt.control.loop import Controller
 
@@ -267,7 +274,7 @@ def compare(
             seed=seed,
             duration_s=duration_s,
         )
-        sim = _simulator_run(episode, cfg, engine, sim_status_age_frames)
+        sim = simulator_run(episode, cfg, engine, sim_status_age_frames)
         hw_outcome, hw_mass, timing = "-", None, PathTiming()
         if hardware:
             hw_outcome, hw_mass, timing = _hardware_run(
