@@ -484,10 +484,15 @@ class Controller:
         if self._slip_event and carrying:
             # The skin showed the slip: step at once, without waiting for the debounce (the
             # catch-up people make comes about 70 ms after a slip; Johansson & Westling 1984).
+            # How hard it shakes counts only once the slip has gone on through the grip's
+            # first step: a single violent tick is also what a contact's jolt looks like.
             cfg = self.cfg
-            severity = min(
-                max(math.sqrt(self.slip_stat / cfg.slip_stat_severe), 1.0), cfg.slip_severity_max
-            )
+            severity = 1.0
+            if self._slip_continuing:
+                severity = min(
+                    max(math.sqrt(self.slip_stat / cfg.slip_stat_severe), 1.0),
+                    cfg.slip_severity_max,
+                )
             grip.slip(self._grip_force_n, i.load_shift_mm, i.t_s, severity, self._slip_continuing)
             self._slip_step_tick = self.tick_index
         elif (

@@ -143,7 +143,9 @@ def suite_spec(
 ) -> RunSpec:
     d, peak = case_disturbance(case, obj)
     window = (ONSET_S, ONSET_S + case.duration_s)
-    settle = 0.75
+    # Long enough after the disturbance for ADAPT to settle back to HOLD (stable_settle_s 0.6 s
+    # after the last slip), which the recovery rate counts.
+    settle = 1.5
     return RunSpec(
         protocol=protocol,
         case=case.name,
