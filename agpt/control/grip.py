@@ -301,10 +301,13 @@ class GripLaw:
         limit = c0 - c1 * c1 / (4.0 * c2)
         if limit > c.knee_reach * force_n:
             return  # too far beyond the data to trust the parabola
-        # Each new point refines the estimate: the cap follows it (never below the force the
-        # wall has already carried).
+        # Each new point refines the estimate and the cap follows it; an estimate below the
+        # force the wall already carries holds the force where it is (never above an earlier
+        # cap: a force creeping up by steps must not carry the cap with it).
         self.limit_n = limit
-        self.cap_n = min(max(c.knee_margin * limit, force_n), self.max_force_n)
+        room = c.knee_margin * limit
+        cap = room if room >= force_n else min(self.cap_n, force_n)
+        self.cap_n = min(cap, self.max_force_n)
         self.knee_found = True
         self.floor_n = min(self.floor_n, self.cap_n)
         self.level_n = min(self.level_n, self.cap_n)

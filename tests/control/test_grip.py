@@ -211,3 +211,20 @@ def test_force_units_round_to_the_firmer_side() -> None:
     assert law.force_units_at(0.5) == 25  # a whole unit stays (a reading fed back)
     assert law.force_units_at(0.0) == 1
     assert law.force_units_at(50.0) == 1000
+
+
+def test_a_force_creeping_past_the_estimate_does_not_carry_the_cap() -> None:
+    """Once the fitted limit says there is no room, the cap holds: a force that creeps up by
+    steps (a trend, a load) does not raise it with each new point."""
+    law = GripLaw(FLAT, 20.0)
+    law.start(0.3)
+    law.couple(0.3, 0.05)
+    force = 0.3
+    while law.cap_n > force:
+        force += 0.01
+        law.update(_wall_opening(force, 2.3, 1.8), force, 0.0)
+    cap = law.cap_n
+    for _ in range(10):  # the measured force creeps on above the cap, point after point
+        force += FLAT.knee_step_n * 1.5
+        law.update(_wall_opening(min(force, 2.29), 2.3, 1.8), force, 0.0)
+    assert law.cap_n <= cap + 1e-12
