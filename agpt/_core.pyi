@@ -37,7 +37,7 @@ class GmmScorer:
         ...
 class StabilityScorer:
     """
-    Compress, standardise, optionally project, then GMM density or stable/unstable log-likelihood ratio; higher = stabler.
+    Compress, standardise, optionally project, then GMM density or stable/unstable log-likelihood ratio (a weighted sum over members in an ensemble); higher = stabler.
     """
     @staticmethod
     def from_arrays(tensors: collections.abc.Mapping[str, numpy.ndarray[typing.Any, numpy.dtype[typing.Any]]], metadata: collections.abc.Mapping[str, str]) -> StabilityScorer:
@@ -49,6 +49,11 @@ class StabilityScorer:
     def score_batch(self, x: numpy.ndarray[typing.Any, numpy.dtype[typing.Any]]) -> numpy.typing.NDArray[numpy.float64]:
         """
         Scores of each row of x: float64 [n, d] (allocates; not per tick).
+        """
+    @property
+    def bias(self) -> float:
+        """
+        The constant added to the weighted sum of the members' scores.
         """
     @property
     def dim(self) -> int:
@@ -67,6 +72,16 @@ class StabilityScorer:
     @property
     def mode(self) -> str:
         ...
+    @property
+    def n_members(self) -> int:
+        """
+        Mixtures (or stable/unstable pairs) summed into the score.
+        """
+    @property
+    def n_stages(self) -> int:
+        """
+        Input stages (compression, standardisation, projection).
+        """
     @property
     def threshold(self) -> float:
         ...
@@ -185,4 +200,4 @@ def read_safetensors(path: str) -> tuple[dict[str, numpy.ndarray[typing.Any, num
     """
     Read a safetensors file with the core's own reader: (tensors, metadata).
     """
-MODEL_FORMAT_VERSION: int = 3
+MODEL_FORMAT_VERSION: int = 4

@@ -117,6 +117,67 @@ def make_gmm_projected(out: Path) -> None:
     )
 
 
+def make_gmm_ensemble(out: Path) -> None:
+    """Format version 4: three ratio members on two input stages (stage 0: log1p, knots,
+    projection 9 -> 3; stage 1: standardisation only, 9 -> 9), weights and a bias."""
+    from types import SimpleNamespace
+
+    from agpt.learning.export import export_stability_ensemble
+    from agpt.learning.stability import apply_quantiles, fit_quantiles
+
+    d, p = 9, 3
+    rng = np.random.default_rng(7)
+    train = rng.lognormal(3.0, 1.0, size=(300, d))
+    train[:90, 4] = 5.0  # tied knots
+    c = np.array([10.0] + [0.0] * (d - 1))
+    comp = train.copy()
+    comp[:, 0] = np.log1p(comp[:, 0] / c[0])
+    qx, qz = fit_quantiles(comp, 12)
+    s0 = SimpleNamespace(
+        log1p_scale=c,
+        quantile_x=qx,
+        quantile_z=qz,
+        mean=rng.normal(size=d) * 0.1,
+        scale=rng.uniform(0.5, 2.0, size=d),
+        projection=rng.normal(size=(p, d)) / np.sqrt(d),
+    )
+    s1 = SimpleNamespace(
+        log1p_scale=np.zeros(d),
+        quantile_x=None,
+        quantile_z=None,
+        mean=train.mean(axis=0),
+        scale=train.std(axis=0),
+        projection=None,
+    )
+    members = [
+        (0, synthetic_gmm(2, p, seed=8), synthetic_gmm(1, p, seed=9), 0.7),
+        (1, synthetic_gmm(2, d, seed=10, condition=1e2), synthetic_gmm(2, d, seed=11), 0.2),
+        (0, synthetic_gmm(3, p, seed=12), synthetic_gmm(2, p, seed=13), 1.3),
+    ]
+    bias = -0.4
+    x = np.vstack([train[:25], rng.lognormal(3.0, 2.5, size=(8, d))])
+    x[25, :] = qx[:, 0] - 1.0
+    x[26, 1:] = qx[1:, -1] + 1.0
+    x[27, 0] = -3.0
+    xin = x.copy()
+    xin[:, 0] = np.log1p(np.maximum(xin[:, 0], 0.0) / c[0])
+    u0 = ((apply_quantiles(xin, qx, qz) - s0.mean) / s0.scale) @ s0.projection.T
+    u1 = (x - s1.mean) / s1.scale
+    score = np.full(len(x), bias)
+    for j, st, un, w in members:
+        u = u0 if j == 0 else u1
+        score = score + w * (st.score_samples(u) - un.score_samples(u))
+    path = export_stability_ensemble(
+        [s0, s1],
+        members,
+        out / "stability_ensemble.safetensors",
+        bias=bias,
+        threshold=0.1,
+        features=[f"x{i}" for i in range(d)],
+    )
+    _add_golden(path, {"x": x, "score": score})
+
+
 def make_mlp(out: Path) -> None:
     torch.manual_seed(0)
     # With the skip on the last input (the opening), as the shipped initial grasp.
@@ -155,6 +216,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     make_gmm(args.out)
     make_gmm_projected(args.out)
+    make_gmm_ensemble(args.out)
     make_mlp(args.out)
     make_attention(args.out)
     for p in sorted(args.out.glob("*.safetensors")):

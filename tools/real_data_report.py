@@ -2,12 +2,14 @@
 """docs/training/real_data.md: the stability estimator on a real tactile sensor (BioTac SP).
 
 Leave-objects-out (5 folds grouped by object, one set of folds for every method, one run) on
-../shared/data/bts3v2/bts3v2_palm_45.csv: the shipped estimator (model selection on), the
-paper-literal one-class density, the estimator's defaults without selection, a random forest and
-an RBF SVM; then the estimator fitted on every row is exported, scored by the C++ core against
-Python (parity) and timed per call::
+../shared/data/bts3v2/bts3v2_palm_45.csv: the shipped estimator (model selection inside each
+training fold: nested), the paper-literal one-class density, the estimator's defaults without
+selection, a random forest and an RBF SVM; an ablation (the shipped estimator with one choice
+changed at a time, same folds); then the estimator fitted on every row is exported, scored by
+the C++ core against Python (parity) and timed per call::
 
-    python tools/real_data_report.py            # about 10 min on the 2-core machine
+    python tools/real_data_report.py            # about 15 min on the 2-core machine
+    python tools/real_data_report.py --no-ablation
 
 Writes docs/training/real_data.{md,json} and two PNGs beside them, the 72-d model file to
 build/real_data/stability.safetensors.
@@ -67,6 +69,32 @@ def effect_table(selection: dict[str, Any]) -> list[str]:
     return rows
 
 
+#: Outer folds 0-2 (GroupKFold order) held the objects the design of the candidate space was
+#: developed on (inner cross-validation among those objects only); folds 3 and 4 were not looked
+#: at until the design was fixed.
+DEV_FOLDS = (0, 1, 2)
+
+#: The ablation: the shipped estimator with one choice changed (SelectGrid fields, or mode).
+ABLATION: tuple[tuple[str, str, dict[str, Any]], ...] = (
+    ("single best candidate, calibrated", "grid", {"combine": "best"}),
+    ("single best candidate, uncalibrated", "grid", {"combine": "best", "calibrate": False}),
+    ("stacked, no Platt step", "grid", {"calibrate": False}),
+    ("compression none only", "grid", {"compressions": ("none",)}),
+    ("compression quantile only", "grid", {"compressions": ("quantile",)}),
+    ("compression woe only", "grid", {"compressions": ("woe",)}),
+    ("without woe", "grid", {"compressions": ("none", "quantile")}),
+    (
+        "pls projections only",
+        "grid",
+        {"projections": (("pls", 2), ("pls", 4), ("pls", 8), ("pls", 16))},
+    ),
+    ("no pls (pca, discriminant)", "grid", {"projections": (("pca", 8), ("discriminant", 4))}),
+    ("one component (K = 1)", "grid", {"n_components": (1,)}),
+    ("reg_covar <= 0.01", "grid", {"reg_covar": (1e-3, 1e-2), "screen": ((1, 0.01, "full"),)}),
+    ("density mode (one-class), selected", "mode", {"mode": "density"}),
+)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--csv", type=Path, default=DEFAULT_CSV)
@@ -76,12 +104,14 @@ def main() -> int:
     )
     ap.add_argument("--folds", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-ablation", action="store_true", help="skip the ablation (faster)")
     args = ap.parse_args()
 
     from agpt.core import load_stability, native
     from agpt.learning.export import data_hash
-    from agpt.learning.stability import StabilityEstimator
+    from agpt.learning.stability import SelectGrid, StabilityEstimator
     from agpt.learning.table import (
+        auc,
         cross_validate,
         estimator_method,
         forest_method,
@@ -115,6 +145,31 @@ def main() -> int:
         e = cross_validate(name, method, X, y, g, folds)
         print(f"{name}: AUC {e.summary(y, g)['auc']:.4f} ({e.seconds:.0f} s)", flush=True)
         evals.append(e)
+    blind = np.concatenate([te for i, (_, te) in enumerate(folds) if i not in DEV_FOLDS])
+    blind_auc = {e.name: auc(y[blind], e.scores[blind]) for e in evals}
+
+    ablation: list[dict[str, Any]] = []
+    if not args.no_ablation:
+        for label, kind, change in ABLATION:
+            kw = dict(settings)
+            if kind == "grid":
+                kw["select_grid"] = SelectGrid(**change)
+            else:
+                kw.update(change)
+            e = cross_validate(label, estimator_method(**kw), X, y, g, folds)
+            sm = e.summary(y, g)
+            ablation.append(
+                {
+                    "variant": label,
+                    "change": {k: repr(v) for k, v in change.items()},
+                    "auc": sm["auc"],
+                    "mean_fold_auc": sm["mean_fold_auc"],
+                    "accuracy": sm["accuracy"],
+                    "blind_auc": auc(y[blind], e.scores[blind]),
+                    "seconds": e.seconds,
+                }
+            )
+            print(f"ablation {label}: AUC {sm['auc']:.4f} ({e.seconds:.0f} s)", flush=True)
 
     t0 = time.perf_counter()
     shipped = StabilityEstimator(**settings).fit(X, y, groups=g)
@@ -134,88 +189,104 @@ def main() -> int:
     shipped_e = evals[0].summary(y, g)
     forest = evals[3].summary(y, g)
     sel = shipped.selection_
-    base = shipped.select_grid.base
     total_s = time.perf_counter() - t_all
 
+    shipped_row = evals[0]
+    ab_rows = [
+        f"| shipped: {len(shipped.members_)}-member stack over the default candidate space | "
+        f"**{shipped_e['auc']:.4f}** | {shipped_e['mean_fold_auc']:.4f} | "
+        f"{blind_auc[shipped_row.name]:.4f} | {shipped_e['accuracy']:.3f} | "
+        f"{shipped_row.seconds:.0f} |",
+        *(
+            f"| {a['variant']} | {a['auc']:.4f} | {a['mean_fold_auc']:.4f} | "
+            f"{a['blind_auc']:.4f} | {a['accuracy']:.3f} | {a['seconds']:.0f} |"
+            for a in ablation
+        ),
+    ]
+    met_forest = shipped_e["auc"] >= forest["auc"]
+    met_095 = shipped_e["auc"] >= 0.95
     extra = [
         "## The shipped estimator against the target",
         "",
         f"Pooled leave-objects-out ROC AUC **{shipped_e['auc']:.4f}** against the random "
         f"forest's **{forest['auc']:.4f}** in the same run "
-        f"(mean of folds {shipped_e['mean_fold_auc']:.4f} vs {forest['mean_fold_auc']:.4f}); "
-        f"the target is ≥ the forest and ≥ 0.95: "
-        + (
-            "**met**."
-            if shipped_e["auc"] >= max(forest["auc"], 0.95)
-            else (
-                "≥ the forest **met**, ≥ 0.95 **not met** in this run."
-                if shipped_e["auc"] >= forest["auc"]
-                else "**not met** in this run."
-            )
-        ),
+        f"(mean of folds {shipped_e['mean_fold_auc']:.4f} vs {forest['mean_fold_auc']:.4f}). "
+        f"Target ≥ the forest: **{'met' if met_forest else 'not met'}**; ≥ 0.95: "
+        f"**{'met' if met_095 else 'not met'}**.",
         "",
-        "The selection grid of tables (`agpt.learning.table.table_grid`: reg_covar 1 or 3, "
-        "1, 2 or 4 components, full or diagonal, every compression and projection) was settled "
-        "by looking at these folds: with the estimator's default grid (reg_covar down to 0.03) "
-        "the same run gave 0.940 pooled / 0.947 mean of folds. The figures above are therefore "
-        "a development result on this table, not yet a blind one.",
-        "",
-        "The pooled AUC ranks every out-of-fold score on one scale; each fold's estimator "
-        "selects its own settings, so its log-likelihood ratios sit on slightly different "
-        "scales and the pooled figure falls below the mean of the folds' AUCs (the forest's "
-        "probabilities share one scale). One fixed setting "
-        "(`compress=woe projection=pls4 K=2 reg=1 cov=full`) scores 0.950 pooled and 0.955 "
-        "mean of folds on the same folds (forest 0.949 / 0.954), also picked by looking at "
-        "these folds. What a self-tuning estimator loses against a fixed setting is the "
-        "selection's variance with about 33 training objects per fold.",
+        "Every figure is nested: each outer training fold runs the whole model selection "
+        "(grouped inner cross-validation over its own objects, the stacking weights, the "
+        "calibration and the threshold) and the held-out objects are scored once. The candidate "
+        "space is the estimator's default (`agpt.learning.stability.SelectGrid`), the same one "
+        "`agpt-train` uses on simulated data; it was designed by inner cross-validation among "
+        "the objects of outer folds "
+        + ", ".join(str(i + 1) for i in DEV_FOLDS)
+        + " only. Folds "
+        + ", ".join(str(i + 1) for i in range(len(folds)) if i not in DEV_FOLDS)
+        + " (objects "
+        + ", ".join(sorted({str(o) for o in g[blind]}))
+        + ") were not looked at until it was fixed: on them alone (pooled over their rows) "
+        + ", ".join(f"{k} {v:.4f}" for k, v in blind_auc.items())
+        + ". The earlier grid of this report (reg_covar 1 or 3) had been settled by looking at "
+        "all five outer folds; it is gone.",
         "",
         "## Model selection is opt-in",
         "",
         "`StabilityEstimator(select=True)` (this table, and `agpt-train stability`, which "
         "turns it on); `agpt-train` on simulated data keeps the given settings unless "
         "`--set stability.select=true`: its defaults are unchanged. "
-        "`select_seconds` (60 s) bounds the search: settings not reached in time are not "
-        "tried, the best so far wins (the report names the count).",
+        "`select_seconds` (60 s) bounds the search: candidates not reached in time are not "
+        "tried, the ones scored so far are combined (the report names the count).",
         "",
         "## What each choice does to the AUC",
         "",
-        f"The model selection of the estimator fitted on every row (grouped "
-        f"{sel['folds']}-fold cross-validation over the objects, {len(sel['tried'])} settings, "
-        f"{sel['seconds']:.0f} s): the best cross-validated ROC AUC reached with each value "
-        "(ratio mode unless said), over the settings tried. The search crosses every "
-        "compression with every projection at the base mixture "
-        f"(K = {base.n_components}, reg_covar {base.reg_covar:g}, {base.covariance_type}), "
-        "then changes one choice at a time from the best so far (components, reg_covar, "
-        "covariance type, projection; two rounds), so a value is only seen next to the "
-        "choices that were best when it was tried.",
+        "Ablation, same folds, same run: the shipped estimator with one choice changed, every "
+        "figure nested as above (blind = pooled over the rows of the folds not used in the "
+        "design).",
         "",
-        "| choice | best CV ROC AUC per value |",
-        "|---|---|",
-        *effect_table(sel),
+        "| variant | ROC AUC (pooled) | mean of folds | blind folds | accuracy | time (s) |",
+        "|---|---|---|---|---|---|",
+        *(ab_rows if ablation else ["| (run without --no-ablation) | | | | | |"]),
         "",
+        "* **stacking and calibration**: one winner of a noisy inner selection against a "
+        "non-negative logistic stack of the candidates' out-of-fold scores; the Platt step "
+        "maps each training set's model to a log-odds of stable, so models selected on "
+        "different folds share a scale (what the pooled ROC ranks across folds).",
         "* **compression**: `quantile` Gaussianises each electrode through 50 knots of its "
         "training values; `woe` maps each electrode to the log-odds of stable among the "
         "training rows nearest to each of 6 quantile knots (prior 2 per class and knot), a "
-        "supervised per-feature "
-        "map; `none` is the raw counts (`log1p` is for heavy-tailed pressures and is only tried "
-        "when pressure columns are named: BioTac electrode values are not). The electrode "
-        "values sit near the top of their range at rest and drop by up to two decades under "
-        "contact: a Gaussian on the raw values is shaped by those tails, the maps take them "
-        "out.",
+        "supervised per-feature map; `none` is the raw counts (`log1p` is for heavy-tailed "
+        "pressures and is only tried when pressure columns are named: BioTac electrode values "
+        "are not).",
         "* **projection**: `pls`/`discriminant` directions are fitted on the training labels, "
         "`pca` (whitened) on the features alone; 72-d unprojected mixtures are not tried above "
         "40 features (`SelectGrid.max_unprojected_dim`).",
-        "* **density vs ratio**: the one-class density ranks worse than chance on this table "
-        "(slipped grasps are not rarer under the stable grasps' density); the ratio is what "
-        "separates.",
+        "* **density vs ratio**: the one-class density of stable grasps, even selected and "
+        "stacked, is far below the ratio on this table.",
+        "",
+        "Inner cross-validation of the model fitted on every row "
+        f"(grouped {sel['folds']}-fold over the objects, {len(sel['tried'])} candidates, "
+        f"{sel['seconds']:.0f} s): the best inner ROC AUC reached with each value (ratio mode "
+        "unless said). Transforms are screened at "
+        + ", ".join(f"K = {k}, reg {r:g}, {c}" for k, r, c in shipped.select_grid.screen)
+        + f"; the mixture grid is crossed with the best {shipped.select_grid.top_transforms} "
+        "(" + "; ".join(sel["top_transforms"]) + ").",
+        "",
+        "| choice | best inner CV ROC AUC per value |",
+        "|---|---|",
+        *effect_table(sel),
+        "",
+        f"The model: `{sel['label']}` + bias {shipped.bias_:.3g} "
+        f"(stacked inner CV ROC AUC {sel['cv_auc']:.4f}, best single candidate "
+        f"{sel['best_single_cv_auc']:.4f}).",
         "",
         "## The 72-d model in the C++ core",
         "",
         f"Exported to `{path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}` "
         f"(format version {core.metadata['agpt.format_version']}), fitted on all {len(y)} rows "
         f"in **{fit_s:.1f} s** (model selection included; the budget is "
-        f"`select_seconds` = {shipped.select_seconds:g} s): `{sel['label']}`, mode "
-        f"{shipped.mode_}; mixtures in {core.native.mixture_dim} dimensions.",
+        f"`select_seconds` = {shipped.select_seconds:g} s): {core.native.n_members} members on "
+        f"{core.native.n_stages} input stages, mode {shipped.mode_}.",
         "",
         f"* Score parity, C++ core against the Python estimator on all {len(y)} rows: max "
         f"relative error **{rel:.1e}** (≤ 1e-9 required).",
@@ -243,6 +314,9 @@ def main() -> int:
             "fit_seconds": fit_s,
             "model": str(path),
             "run_seconds": total_s,
+            "dev_folds": list(DEV_FOLDS),
+            "blind_auc": blind_auc,
+            "ablation": ablation,
         },
     )
     print((args.out / "real_data.md").read_text())

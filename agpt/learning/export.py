@@ -50,9 +50,12 @@ if TYPE_CHECKING:
 
 #: 2 added the optional tensors output.skip and input.log1p_scale (a version-1 core would ignore
 #: them and mis-read the file, so it must refuse it). 3 added the stability tensors
-#: input.projection, input.quantile_x and input.quantile_z; only files that hold one of them say 3,
-#: every other file still says 2. The core reads 1 to 3.
+#: input.projection, input.quantile_x and input.quantile_z; only files that hold one of them say 3.
+#: 4 added the stability ensemble layout (stage{j}.input.*, member{i}.*, ensemble.*: a weighted
+#: sum of mixture scores over several input stages, plus a bias); only ensemble files say 4,
+#: every other file still says 2 or 3. The core reads 1 to 4.
 FORMAT_VERSION = 3
+ENSEMBLE_FORMAT_VERSION = 4
 BASE_FORMAT_VERSION = 2
 # Buffers of the torch modules -> tensor names in the file.
 _BUFFER_NAMES = {
@@ -341,6 +344,152 @@ def export_stability(
         )
     if "input.projection" in tensors:
         meta["agpt.normalisation"] += "; u = input.projection @ z"
+    return write_model_file(path, tensors, meta)
+
+
+def _stage_tensors(
+    prefix: str,
+    d: int,
+    p: int,
+    mean: Any,
+    scale: Any,
+    log1p_scale: Any,
+    quantile_x: Any,
+    quantile_z: Any,
+    projection: Any,
+) -> dict[str, np.ndarray]:
+    """The checked input tensors of one stage (``{prefix}input.*``) for d features onto the
+    mixtures' p dimensions."""
+    out: dict[str, np.ndarray] = {}
+    if projection is not None:
+        proj = np.asarray(projection, dtype=np.float64)
+        if proj.shape != (p, d):
+            raise ValueError(f"projection must have shape ({p}, {d}), got {proj.shape}")
+        out[f"{prefix}input.projection"] = proj
+    elif p != d:
+        raise ValueError(f"no projection: the mixtures have d={p}, the stage {d} features")
+    if (quantile_x is None) != (quantile_z is None):
+        raise ValueError("quantile_x and quantile_z go together")
+    if quantile_x is not None:
+        qx = np.asarray(quantile_x, dtype=np.float64)
+        qz = np.asarray(quantile_z, dtype=np.float64)
+        if qx.ndim != 2 or qx.shape[0] != d or qz.shape != qx.shape or qx.shape[1] < 2:
+            raise ValueError(
+                f"quantile_x/quantile_z must both have shape ({d}, q >= 2), got "
+                f"{qx.shape} and {qz.shape}"
+            )
+        if (np.diff(qx, axis=1) < 0).any():
+            raise ValueError("quantile_x knots must be non-decreasing along each row")
+        out[f"{prefix}input.quantile_x"] = qx
+        out[f"{prefix}input.quantile_z"] = qz
+    out[f"{prefix}input.mean"] = np.asarray(mean, dtype=np.float64)
+    out[f"{prefix}input.scale"] = np.asarray(scale, dtype=np.float64)
+    if out[f"{prefix}input.mean"].shape != (d,) or out[f"{prefix}input.scale"].shape != (d,):
+        raise ValueError(f"mean/scale must have shape ({d},)")
+    if log1p_scale is not None:
+        c = np.asarray(log1p_scale, dtype=np.float64)
+        if c.shape != (d,) or not np.isfinite(c).all() or (c < 0).any():
+            raise ValueError(f"log1p_scale must have shape ({d},) with finite entries >= 0")
+        if c.any():
+            out[f"{prefix}input.log1p_scale"] = c
+    return out
+
+
+def export_stability_ensemble(
+    stages: Sequence[Any],
+    members: Sequence[tuple[int, Any, Any | None, float]],
+    path: str | Path,
+    *,
+    bias: float,
+    threshold: float,
+    features: Sequence[str] | None = None,
+    data_sha: str | None = None,
+    metrics: Mapping[str, Any] | None = None,
+    extra: Mapping[str, str] | None = None,
+) -> Path:
+    """Write a stability ensemble (format version 4): score = bias + sum_i w_i s_i(u_i), s_i the
+    member's log p_stable (density) or log p_stable - log p_unstable (ratio) on the output u_i
+    of its input stage. ``stages``: objects with log1p_scale, quantile_x, quantile_z, mean,
+    scale, projection (:class:`agpt.learning.stability.InputStage`); ``members``: (stage index,
+    stable mixture, unstable mixture or None, weight). Every member has the same mode."""
+    if not stages or not members:
+        raise ValueError("an ensemble needs at least one stage and one member")
+    d = int(np.asarray(stages[0].mean).shape[0])
+    tensors: dict[str, np.ndarray] = {}
+    dims: list[int] = []
+    for j, st in enumerate(stages):
+        proj = st.projection
+        p = d if proj is None else int(np.asarray(proj).shape[0])
+        if int(np.asarray(st.mean).shape[0]) != d:
+            raise ValueError(f"stage {j} has {np.asarray(st.mean).shape[0]} features, stage 0 {d}")
+        tensors.update(
+            _stage_tensors(
+                f"stage{j}.",
+                d,
+                p,
+                st.mean,
+                st.scale,
+                st.log1p_scale,
+                st.quantile_x,
+                st.quantile_z,
+                proj,
+            )
+        )
+        dims.append(p)
+    modes = {unstable is not None for _, _, unstable, _ in members}
+    if len(modes) != 1:
+        raise ValueError("every member of an ensemble must have the same mode")
+    mode = "ratio" if modes.pop() else "density"
+    weights, stage_index = [], []
+    for i, (j, stable, unstable, w) in enumerate(members):
+        if not 0 <= j < len(stages):
+            raise ValueError(f"member {i}: stage {j} out of range (0..{len(stages) - 1})")
+        if not (np.isfinite(w) and w > 0):
+            raise ValueError(f"member {i}: weight {w} must be positive and finite")
+        for name, gmm in (("stable", stable), ("unstable", unstable)):
+            if gmm is None:
+                continue
+            gw, gmu, gpc = gmm_full_parameters(gmm)
+            if gmu.shape[1] != dims[j]:
+                raise ValueError(
+                    f"member {i}: {name} mixture has d={gmu.shape[1]}, stage {j} gives {dims[j]}"
+                )
+            tensors[f"member{i}.{name}.weights"] = gw
+            tensors[f"member{i}.{name}.means"] = gmu
+            tensors[f"member{i}.{name}.precisions_cholesky"] = gpc
+        weights.append(float(w))
+        stage_index.append(float(j))
+    tensors["ensemble.weights"] = np.asarray(weights, dtype=np.float64)
+    tensors["ensemble.stage"] = np.asarray(stage_index, dtype=np.float64)
+    tensors["ensemble.bias"] = np.asarray([float(bias)], dtype=np.float64)
+    if not np.isfinite(threshold):
+        raise ValueError(f"threshold {threshold} is not finite")
+    if features is None:
+        features = (
+            STABILITY_FEATURES if d == len(STABILITY_FEATURES) else [f"x{i}" for i in range(d)]
+        )
+    if len(features) != d:
+        raise ValueError(f"{len(features)} feature names for d={d}")
+    meta = _base_metadata(
+        "stability",
+        features,
+        ("score",),
+        data_sha=data_sha,
+        metrics=metrics,
+        placeholder=False,
+        extra={
+            "agpt.stability.mode": mode,
+            "agpt.threshold": repr(float(threshold)),
+            **(extra or {}),
+        },
+        version=ENSEMBLE_FORMAT_VERSION,
+    )
+    meta["agpt.normalisation"] = (
+        "per stage j: x <- log1p(max(x, 0) / stage{j}.input.log1p_scale) where > 0; x <- knot "
+        "map (stage{j}.input.quantile_x -> quantile_z); z = (x - stage{j}.input.mean) / "
+        "stage{j}.input.scale; u_j = stage{j}.input.projection @ z; score = ensemble.bias + "
+        "sum_i ensemble.weights[i] * member{i}(u_{ensemble.stage[i]})"
+    )
     return write_model_file(path, tensors, meta)
 
 

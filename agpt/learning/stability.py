@@ -32,10 +32,20 @@ Two more optional stages, both computed by the core too (model format version 3)
   projection followed by mixtures is still a Gaussian mixture stability model, in fewer and
   better-estimated dimensions.
 
-``select=True`` chooses all of these (compression, projection, components, ``reg_covar``,
-covariance type and, for ``mode="auto"``, density against ratio) by grouped cross-validation
-inside :meth:`StabilityEstimator.fit`, within ``select_seconds``; the tried settings and their
-cross-validated ROC AUCs are kept in ``selection_`` and written to the model file.
+``select=True`` chooses the model by grouped cross-validation inside
+:meth:`StabilityEstimator.fit` (``groups=`` the object; within ``select_seconds``): every input
+transform (compression x projection) is screened, the mixture grid (components, ``reg_covar``,
+covariance type) is crossed with the best transforms, and the candidates' out-of-fold scores are
+stacked: a non-negative logistic regression picks at most ``max_members`` of them and their
+weights, and a logistic fit (Platt) maps the sum to a log-odds of stable. The model is then
+
+    score(x) = bias + sum_i w_i [log p_stable,i(u_i) - log p_unstable,i(u_i)],  u_i = stage_i(x)
+
+(density mode: without the unstable term) -- an ensemble of Gaussian-mixture likelihood ratios
+over a few input stages, scored by the core in one call (model format version 4). Density
+against ratio (``mode="auto"``) is decided by the combined out-of-fold AUC. ``select_grid``
+(:class:`SelectGrid`) says why each axis is there; ``selection_`` keeps every candidate's
+cross-validated ROC AUC, the members and their weights, and goes into the model file.
 
 Works for any feature dimension: nothing here assumes d = 40 or our sensor (the pressure
 columns are passed in).
@@ -62,7 +72,7 @@ COMPRESSIONS = ("none", "log1p", "quantile", "woe")
 
 @dataclass(frozen=True)
 class Settings:
-    """One point of the model selection: what the estimator's fields would be set to."""
+    """One candidate of the model selection: an input transform and a mixture."""
 
     #: none | log1p (the compress_columns) | quantile (every feature Gaussianised) | woe (every
     #: feature mapped to its binned log-odds of stable on the training rows)
@@ -80,34 +90,62 @@ class Settings:
             f"reg={self.reg_covar:g} cov={self.covariance_type}"
         )
 
+    def transform(self) -> tuple[str, str, int]:
+        return (self.compress, self.projection, self.n_projection)
+
 
 @dataclass
 class SelectGrid:
-    """The settings model selection tries: every compression x projection with the ``base``
-    mixture, then a coordinate search from the best, one choice at a time (components,
-    reg_covar, covariance type, projection), ``rounds`` times."""
+    """The candidate space of ``select=True`` and how the candidates are combined.
 
-    compressions: tuple[str, ...] = ("none", "log1p", "quantile", "woe")
+    Every axis is there for a reason that does not depend on one data set (docs/model_files.md,
+    docs/training/real_data.md):
+
+    * ``compressions`` -- the shape of each feature's marginal: ``none`` (features already near
+      Gaussian), ``quantile`` (skewed, bounded or saturating sensor values Gaussianised without
+      the labels), ``woe`` (each feature's own evidence, the binned log-odds of stable: a
+      non-monotone or saturating relation to the label that no Gaussian on the raw value
+      captures); ``log1p`` joins when pressure columns are named.
+    * ``projections`` -- the dimension the mixtures see: ``none`` (only up to
+      ``max_unprojected_dim`` features: full covariances in more dimensions than that cannot be
+      estimated from a few thousand rows), ``pca`` (the data's own directions), ``pls`` onto 2,
+      4, 8 or 16 directions (the label's directions, a doubling grid), ``discriminant`` (the LDA
+      direction plus where the two classes' spreads differ most).
+    * ``n_components`` 1, 2, 4 (a doubling grid: one blob per class, or several grasp types),
+      ``reg_covar`` one decade apart from 1e-3 to 10 on unit-variance inputs (from almost
+      unregularised to almost spherical), ``covariance_types`` full or diagonal.
+
+    The search is staged so that it fits ``select_seconds``: (1) every transform with the
+    ``screen`` mixtures; (2) the mixture grid on the ``top_transforms`` best transforms; (3) the
+    candidates' out-of-fold scores are combined (``combine``): ``stack`` = non-negative
+    L2-penalised logistic regression of the label on the standardised scores, keeping at most
+    ``max_members`` (Breiman's stacking: a weighted product of the mixtures' likelihood
+    ratios, an ensemble of Gaussian mixtures); ``best`` = the single best candidate. With
+    ``calibrate`` the combined score is mapped to a log-odds of stable by a logistic fit on the
+    same out-of-fold scores (Platt): each training set's selection ends on one scale."""
+
+    compressions: tuple[str, ...] = ("none", "quantile", "woe")
     projections: tuple[tuple[str, int], ...] = (
         ("none", 0),
         ("pca", 8),
+        ("pls", 2),
         ("pls", 4),
-        ("pls", 6),
         ("pls", 8),
+        ("pls", 16),
         ("discriminant", 4),
     )
+    screen: tuple[tuple[int, float, str], ...] = ((1, 0.01, "full"), (1, 1.0, "full"))
+    top_transforms: int = 3
     n_components: tuple[int, ...] = (1, 2, 4)
-    reg_covar: tuple[float, ...] = (0.03, 0.3, 1.0)
+    reg_covar: tuple[float, ...] = (1e-3, 1e-2, 0.1, 1.0, 10.0)
     covariance_types: tuple[str, ...] = ("full", "diag")
-    base: Settings = field(
-        default_factory=lambda: Settings(
-            projection="pls", n_projection=8, n_components=2, reg_covar=0.3
-        )
-    )
-    rounds: int = 2
-    #: Above this many features the unprojected mixtures are not tried (full covariances in
-    #: d = 72 cost most of the selection's time and did not beat the projections).
+    #: Above this many features the unprojected mixtures are not tried.
     max_unprojected_dim: int = 40
+    combine: str = "stack"  # stack | best
+    max_members: int = 8
+    #: L2 penalty on the stacking weights (per row of the mean log-loss; scores standardised).
+    stack_penalty: float = 1e-2
+    calibrate: bool = True
 
 
 @dataclass
@@ -120,6 +158,57 @@ class ThresholdChoice:
     search_range: tuple[float, float] | None = None  # the paper's [a, b] (log space), density mode
     degenerate: bool = False
     note: str = ""
+
+
+@dataclass
+class InputStage:
+    """Raw features -> what a mixture sees: log1p of the pressure columns (c > 0), the knot map
+    (quantile or woe), standardisation, the projection. The core computes the same
+    (``input.*`` tensors, or ``stage{j}.input.*`` in an ensemble file)."""
+
+    log1p_scale: np.ndarray  # [d], 0 = not compressed
+    quantile_x: np.ndarray | None  # [d, q]
+    quantile_z: np.ndarray | None
+    mean: np.ndarray  # [d]
+    scale: np.ndarray  # [d]
+    projection: np.ndarray | None  # [p, d]
+
+    def compress(self, X: np.ndarray) -> np.ndarray:
+        c = self.log1p_scale
+        if c.any():
+            on = c > 0
+            X = X.copy()
+            X[:, on] = np.log1p(np.maximum(X[:, on], 0.0) / c[on])
+        if self.quantile_x is not None and self.quantile_z is not None:
+            X = apply_quantiles(X, self.quantile_x, self.quantile_z)
+        return X
+
+    def apply(self, X: np.ndarray) -> np.ndarray:
+        out: np.ndarray = (self.compress(X) - self.mean) / self.scale
+        if self.projection is not None:
+            out = out @ self.projection.T
+        return out
+
+    @property
+    def dim(self) -> int:
+        return int(self.mean.shape[0])
+
+
+@dataclass
+class Member:
+    """One mixture (density) or pair (ratio) on an input stage, with its weight in the sum."""
+
+    stage: int
+    stable: Any
+    unstable: Any | None
+    weight: float
+    settings: Settings
+
+    def score(self, Z: np.ndarray) -> np.ndarray:
+        s: np.ndarray = self.stable.score_samples(Z)
+        if self.unstable is not None:
+            s = s - self.unstable.score_samples(Z)
+        return s
 
 
 @dataclass
@@ -145,36 +234,79 @@ class StabilityEstimator:
     #: n_projection directions.
     projection: str = "none"
     n_projection: int = 8
-    #: Choose compression, projection, components, reg_covar, covariance type (and the mode,
-    #: when mode="auto") by grouped cross-validation in fit(); the fields above are the fallback
-    #: and are overwritten by the chosen settings.
+    #: Choose the model by grouped cross-validation inside fit() over ``select_grid`` (input
+    #: transform, components, reg_covar, covariance type and, with mode="auto", density against
+    #: ratio), combining the best candidates as ``select_grid.combine`` says; the fields above
+    #: are then only the fallback.
     select: bool = False
     select_folds: int = 5
-    select_seconds: float = 60.0  # stop trying new settings after this long (the best so far wins)
+    select_seconds: float = 60.0  # stop trying new candidates after this long
     select_quantiles: int = 50  # knots when selection tries compress=quantile
-    #: What selection maximises: "pooled" = one ROC AUC over all out-of-fold scores, or
-    #: "mean_fold" = the mean of the folds' AUCs (blind to score offsets between folds).
+    #: How candidates are ranked for the staged search: "pooled" = one ROC AUC over all
+    #: out-of-fold scores, or "mean_fold" = the mean of the folds' AUCs.
     select_metric: str = "pooled"
     woe_bins: int = 6  # compress=woe: bins (quantile knots) per feature
     woe_prior: float = 2.0  # compress=woe: pseudo-count added to each class in each bin
     select_grid: SelectGrid = field(default_factory=SelectGrid)
 
-    # Fitted state.
+    # Fitted state: input stages, members (score = bias + sum of weight x member score).
     mode_: Literal["density", "ratio"] | None = field(default=None, init=False)
-    log1p_scale_: np.ndarray | None = field(default=None, init=False)  # c per column, 0 = raw
-    quantile_x_: np.ndarray | None = field(default=None, init=False)  # [d, q] knots, or None
-    quantile_z_: np.ndarray | None = field(default=None, init=False)
-    projection_: np.ndarray | None = field(default=None, init=False)  # [p, d], or None
-    mean_: np.ndarray | None = field(default=None, init=False)
-    scale_: np.ndarray | None = field(default=None, init=False)
-    stable_: Any = field(default=None, init=False)
-    unstable_: Any = field(default=None, init=False)
+    stages_: list[InputStage] = field(default_factory=list, init=False)
+    members_: list[Member] = field(default_factory=list, init=False)
+    bias_: float = field(default=0.0, init=False)
     threshold_: float | None = field(default=None, init=False)
     threshold_choice_: ThresholdChoice | None = field(default=None, init=False)
     validation_auc_: dict[str, float] = field(default_factory=dict, init=False)
-    #: select=True: {"chosen": ..., "mode": ..., "cv_auc": ..., "tried": [...], "seconds": ...}
+    #: select=True: {"members": [...], "mode": ..., "cv_auc": ..., "tried": [...], ...}
     selection_: dict[str, Any] = field(default_factory=dict, init=False)
-    settings_: Settings | None = field(default=None, init=False)  # what fit() used
+    settings_: Settings | None = field(default=None, init=False)  # the (first) member's
+
+    # -- the single-member view (select=False, and the first member otherwise) -----------------
+    @property
+    def stable_(self) -> Any:
+        return self.members_[0].stable if self.members_ else None
+
+    @property
+    def unstable_(self) -> Any:
+        return self.members_[0].unstable if self.members_ else None
+
+    def _stage0(self) -> InputStage | None:
+        return self.stages_[0] if self.stages_ else None
+
+    @property
+    def log1p_scale_(self) -> np.ndarray | None:
+        s = self._stage0()
+        return None if s is None else s.log1p_scale
+
+    @property
+    def quantile_x_(self) -> np.ndarray | None:
+        s = self._stage0()
+        return None if s is None else s.quantile_x
+
+    @property
+    def quantile_z_(self) -> np.ndarray | None:
+        s = self._stage0()
+        return None if s is None else s.quantile_z
+
+    @property
+    def mean_(self) -> np.ndarray | None:
+        s = self._stage0()
+        return None if s is None else s.mean
+
+    @property
+    def scale_(self) -> np.ndarray | None:
+        s = self._stage0()
+        return None if s is None else s.scale
+
+    @property
+    def projection_(self) -> np.ndarray | None:
+        s = self._stage0()
+        return None if s is None else s.projection
+
+    @property
+    def is_ensemble(self) -> bool:
+        """More than one member, or a weight/bias other than 1/0 (a format-4 file)."""
+        return len(self.members_) != 1 or self.members_[0].weight != 1.0 or self.bias_ != 0.0
 
     # -- fitting -------------------------------------------------------------------------------
     def fit(
@@ -184,7 +316,7 @@ class StabilityEstimator:
         groups: npt.ArrayLike | None = None,
     ) -> StabilityEstimator:
         """Fit on features X [n, d] and labels y (1 stable, 0 unstable); groups (e.g. object ids)
-        make the auto-mode validation leave whole groups out."""
+        make the validation and the model selection leave whole groups out."""
         Xa, ya = _check_xy(X, y)
         if self.mode not in ("density", "ratio", "auto"):
             raise ValueError(f"mode={self.mode!r}: expected 'density', 'ratio' or 'auto'")
@@ -199,11 +331,12 @@ class StabilityEstimator:
         g = None if groups is None else np.asarray(groups)
         if g is not None and g.shape[0] != Xa.shape[0]:
             raise ValueError(f"groups has {g.shape[0]} entries, X has {Xa.shape[0]} rows")
-
         if self.projection not in PROJECTIONS:
             raise ValueError(f"projection={self.projection!r}: expected one of {PROJECTIONS}")
+        self._check_compression(Xa.shape[1])
         self.settings_ = None
         self.selection_ = {}
+        self.stages_, self.members_, self.bias_ = [], [], 0.0
         if self.select:
             from threadpoolctl import threadpool_limits  # type: ignore[import-untyped]
 
@@ -211,10 +344,9 @@ class StabilityEstimator:
             # (20-50x slower on the 2-core machine with another job running).
             with threadpool_limits(limits=1):
                 self._select(Xa, ya, g)
+            return self
         mode: Literal["density", "ratio"]
-        if self.select and self.mode == "auto":
-            mode = self.selection_["mode"]
-        elif self.mode == "auto":
+        if self.mode == "auto":
             auc = {m: self._cv_auc(Xa, ya, g, m) for m in ("density", "ratio")}
             self.validation_auc_ = auc
             # NaN (a fold without both classes) never wins.
@@ -222,10 +354,17 @@ class StabilityEstimator:
         else:
             mode = self.mode
         self.mode_ = mode
-        self._fit_mixtures(Xa, ya, mode)
+        self._fit_single(Xa, ya, mode, self._settings())
         self.threshold_choice_ = self._choose_threshold(self.score(Xa), ya)
         self.threshold_ = self.threshold_choice_.threshold
         return self
+
+    def _check_compression(self, d: int) -> None:
+        cols = np.asarray(self.compress_columns, dtype=np.int64)
+        if cols.size and (cols.min() < 0 or cols.max() >= d):
+            raise ValueError(f"compress_columns {self.compress_columns} out of range for d={d}")
+        if cols.size and not self.compress_factor > 0:
+            raise ValueError(f"compress_factor={self.compress_factor}: must be positive")
 
     def _settings(self) -> Settings:
         """The settings the fields ask for (select=False), in selection terms."""
@@ -241,66 +380,52 @@ class StabilityEstimator:
             self.covariance_type,
         )
 
-    def _compress(self, X: np.ndarray) -> np.ndarray:
-        c = self.log1p_scale_
-        if c is not None and c.any():
-            on = c > 0
-            X = X.copy()
-            X[:, on] = np.log1p(np.maximum(X[:, on], 0.0) / c[on])
-        if self.quantile_x_ is not None and self.quantile_z_ is not None:
-            X = apply_quantiles(X, self.quantile_x_, self.quantile_z_)
-        return X
-
-    def _standardise(self, X: np.ndarray) -> np.ndarray:
-        """Raw features -> what the mixtures see (compressed, standardised, projected)."""
-        assert self.mean_ is not None and self.scale_ is not None
-        out: np.ndarray = (self._compress(X) - self.mean_) / self.scale_
-        if self.projection_ is not None:
-            out = out @ self.projection_.T
-        return out
-
-    def _fit_transform(self, X: np.ndarray, y: np.ndarray, st: Settings) -> np.ndarray:
-        """Fit the input stages for settings ``st`` on X; returns the mixtures' training data."""
+    def _fit_stage(self, X: np.ndarray, y: np.ndarray, st: Settings) -> tuple[InputStage, Any]:
+        """Fit the input stage of settings ``st`` on X; returns it and the mixtures' data."""
         d = X.shape[1]
         cols = np.asarray(self.compress_columns, dtype=np.int64)
-        if cols.size and (cols.min() < 0 or cols.max() >= d):
-            raise ValueError(f"compress_columns {self.compress_columns} out of range for d={d}")
-        if cols.size and not self.compress_factor > 0:
-            raise ValueError(f"compress_factor={self.compress_factor}: must be positive")
-        self.log1p_scale_ = np.zeros(d)
+        log1p_scale = np.zeros(d)
         if cols.size and st.compress == "log1p":
             vals = X[:, cols]
             pos = vals[vals > 0]
             # One scale for all compressed columns: a dead taxel cannot give a zero divisor.
-            self.log1p_scale_[cols] = self.compress_factor * (
-                float(np.median(pos)) if pos.size else 1.0
-            )
-        self.quantile_x_ = self.quantile_z_ = None
-        X = self._compress(X)
+            log1p_scale[cols] = self.compress_factor * (float(np.median(pos)) if pos.size else 1.0)
+        stage = InputStage(log1p_scale, None, None, np.zeros(d), np.ones(d), None)
+        X = stage.compress(X)
         if st.compress == "quantile":
             q = self.quantiles if self.quantiles > 0 else self.select_quantiles
-            self.quantile_x_, self.quantile_z_ = fit_quantiles(X, q)
-            X = apply_quantiles(X, self.quantile_x_, self.quantile_z_)
+            stage.quantile_x, stage.quantile_z = fit_quantiles(X, q)
         elif st.compress == "woe":
-            self.quantile_x_, self.quantile_z_ = fit_log_odds(X, y, self.woe_bins, self.woe_prior)
-            X = apply_quantiles(X, self.quantile_x_, self.quantile_z_)
-        self.mean_ = X.mean(axis=0)
+            stage.quantile_x, stage.quantile_z = fit_log_odds(X, y, self.woe_bins, self.woe_prior)
+        if stage.quantile_x is not None and stage.quantile_z is not None:
+            X = apply_quantiles(X, stage.quantile_x, stage.quantile_z)
+        stage.mean = X.mean(axis=0)
         std = X.std(axis=0)
         # A constant feature (a dead taxel) gets scale 1 instead of a division by zero.
-        self.scale_ = np.where(std > 1e-9 * max(1.0, float(np.abs(X).max())), std, 1.0)
-        Z: np.ndarray = (X - self.mean_) / self.scale_
-        self.projection_ = None
+        stage.scale = np.where(std > 1e-9 * max(1.0, float(np.abs(X).max())), std, 1.0)
+        Z: np.ndarray = (X - stage.mean) / stage.scale
         if st.projection != "none":
-            self.projection_ = fit_projection(Z, y, st.projection, st.n_projection)
-            Z = Z @ self.projection_.T
-        return Z
+            stage.projection = fit_projection(Z, y, st.projection, st.n_projection)
+            Z = Z @ stage.projection.T
+        return stage, Z
 
-    def _fit_mixtures(self, X: np.ndarray, y: np.ndarray, mode: str) -> None:
-        st = self.settings_ if self.settings_ is not None else self._settings()
+    def _fit_member(
+        self, Z: np.ndarray, y: np.ndarray, st: Settings, mode: str, stage: int, weight: float
+    ) -> Member:
+        return Member(
+            stage,
+            self._gmm(Z[y == 1], st),
+            self._gmm(Z[y == 0], st) if mode == "ratio" else None,
+            weight,
+            st,
+        )
+
+    def _fit_single(self, X: np.ndarray, y: np.ndarray, mode: str, st: Settings) -> None:
         self.settings_ = st
-        Z = self._fit_transform(X, y, st)
-        self.stable_ = self._gmm(Z[y == 1], st)
-        self.unstable_ = self._gmm(Z[y == 0], st) if mode == "ratio" else None
+        stage, Z = self._fit_stage(X, y, st)
+        self.stages_ = [stage]
+        self.members_ = [self._fit_member(Z, y, st, mode, 0, 1.0)]
+        self.bias_ = 0.0
 
     def _gmm(self, data: np.ndarray, st: Settings) -> Any:
         return fit_gmm(
@@ -322,21 +447,11 @@ class StabilityEstimator:
         splitter = StratifiedKFold(n, shuffle=True, random_state=self.random_state)
         return list(splitter.split(X, y))
 
-    def _select(self, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None) -> None:
-        """Grouped cross-validation over ``select_grid`` (staged, see :class:`SelectGrid`)."""
-        from sklearn.metrics import roc_auc_score
-
-        t0 = time.perf_counter()
+    def _transforms(self, d: int) -> list[tuple[str, str, int]]:
         grid = self.select_grid
-        n_folds = self.select_folds
-        if n_folds < 2:
-            raise ValueError(f"select_folds={n_folds}: need at least 2")
-        folds = self._folds(X, y, groups, n_folds)
-        grouped = groups is not None and len(np.unique(groups)) >= n_folds
-        d = X.shape[1]
-        compressions = [
-            c for c in grid.compressions if c != "log1p" or len(self.compress_columns) > 0
-        ]
+        compressions = [c for c in grid.compressions if c != "log1p"]
+        if self.compress_columns:
+            compressions = ["log1p", *compressions]  # named pressure columns: log1p too
         for c in compressions:
             if c not in COMPRESSIONS:
                 raise ValueError(f"select_grid.compressions: {c!r} not in {COMPRESSIONS}")
@@ -350,29 +465,66 @@ class StabilityEstimator:
                 projections.append((kind, k))
         if not projections:
             raise ValueError(f"select_grid.projections: none applies to d={d}")
+        if not compressions:
+            raise ValueError("select_grid.compressions: empty")
+        return [(c, kind, k) for c in compressions for kind, k in projections]
+
+    def _select(self, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None) -> None:
+        """Staged grouped cross-validation over ``select_grid``, then the combination of the
+        candidates' out-of-fold scores (see :class:`SelectGrid`); fits the chosen members."""
+        from sklearn.metrics import roc_auc_score
+
+        t0 = time.perf_counter()
+        grid = self.select_grid
+        if grid.combine not in ("stack", "best"):
+            raise ValueError(f"select_grid.combine={grid.combine!r}: expected 'stack' or 'best'")
+        if self.select_metric not in ("pooled", "mean_fold"):
+            raise ValueError(f"select_metric={self.select_metric!r}: expected pooled or mean_fold")
+        n_folds = self.select_folds
+        if n_folds < 2:
+            raise ValueError(f"select_folds={n_folds}: need at least 2")
+        folds = self._folds(X, y, groups, n_folds)
+        grouped = groups is not None and len(np.unique(groups)) >= n_folds
+        transforms = self._transforms(X.shape[1])
+        modes: tuple[str, ...] = ("density", "ratio") if self.mode == "auto" else (self.mode,)
         cache: dict[tuple[str, str, int], list[tuple[np.ndarray, np.ndarray]]] = {}
 
         def fold_data(st: Settings) -> list[tuple[np.ndarray, np.ndarray]]:
-            key = (st.compress, st.projection, st.n_projection)
+            key = st.transform()
             if key not in cache:
                 out = []
                 for tr, te in folds:
-                    f = replace(self, select=False)
-                    ztr = f._fit_transform(X[tr], y[tr], st)
-                    out.append((ztr, f._standardise(X[te])))
+                    stage, ztr = self._fit_stage(X[tr], y[tr], st)
+                    out.append((ztr, stage.apply(X[te])))
                 cache[key] = out
             return cache[key]
 
+        def auc_of(sc: np.ndarray) -> float:
+            ok = np.isfinite(sc)
+            if self.select_metric == "mean_fold":
+                per = [
+                    float(roc_auc_score(y[te], sc[te]))
+                    for _, te in folds
+                    if ok[te].all() and len(np.unique(y[te])) == 2
+                ]
+                return float(np.mean(per)) if per else float("nan")
+            if ok.sum() < 2 or len(np.unique(y[ok])) < 2:
+                return float("nan")
+            return float(roc_auc_score(y[ok], sc[ok]))
+
         tried: list[dict[str, Any]] = []
-        best: tuple[float, Settings, str] | None = None
-        modes = ("density", "ratio") if self.mode == "auto" else (self.mode,)
+        oof: dict[tuple[Settings, str], np.ndarray] = {}
+        seen: set[Settings] = set()
+        exhausted = False
 
         def evaluate(st: Settings) -> None:
-            nonlocal best
-            if any(t["settings"] == st for t in tried):
+            nonlocal exhausted
+            if st in seen:
                 return
-            if time.perf_counter() - t0 > self.select_seconds and best is not None:
+            if time.perf_counter() - t0 > self.select_seconds and tried:
+                exhausted = True
                 return
+            seen.add(st)
             scores = {m: np.full(len(y), np.nan) for m in modes}
             for (tr, te), (ztr, zte) in zip(folds, fold_data(st), strict=True):
                 ytr = y[tr]
@@ -383,86 +535,148 @@ class StabilityEstimator:
                     scores["density"][te] = ll_s
                 if "ratio" in modes:
                     scores["ratio"][te] = ll_s - self._gmm(ztr[ytr == 0], st).score_samples(zte)
-            aucs: dict[str, float] = {}
-            for m, sc in scores.items():
-                if self.select_metric == "mean_fold":
-                    per = [
-                        float(roc_auc_score(y[te], sc[te]))
-                        for _, te in folds
-                        if np.isfinite(sc[te]).all() and len(np.unique(y[te])) == 2
-                    ]
-                    aucs[m] = float(np.mean(per)) if per else float("nan")
-                    continue
-                ok = np.isfinite(sc)
-                aucs[m] = (
-                    float(roc_auc_score(y[ok], sc[ok]))
-                    if ok.sum() > 1 and len(np.unique(y[ok])) == 2
-                    else float("nan")
-                )
+            aucs = {m: auc_of(sc) for m, sc in scores.items()}
             tried.append({"settings": st, "cv_auc": aucs})
-            for m, a in aucs.items():
-                if np.isfinite(a) and (best is None or a > best[0]):
-                    best = (a, st, m)
+            for m, sc in scores.items():
+                if np.isfinite(sc).all() and np.isfinite(aucs[m]):
+                    oof[(st, m)] = sc
 
-        # Compression x projection with the base mixture, then a coordinate search: one choice
-        # at a time from the best settings so far (components, reg_covar, covariance type,
-        # then the projection again), ``rounds`` times; settings scored once are not rescored.
-        joint: list[dict[str, Any]] = [
-            {"compress": c, "projection": kind, "n_projection": k}
-            for c in compressions
-            for kind, k in projections
-        ]
-        mixture_axes: list[list[dict[str, Any]]] = [
-            [{"n_components": k} for k in grid.n_components],
-            [{"reg_covar": r} for r in grid.reg_covar],
-            [{"covariance_type": c} for c in grid.covariance_types],
-        ]
-        proj_axis: list[dict[str, Any]] = [
-            {"projection": kind, "n_projection": k} for kind, k in projections
-        ]
-        base = grid.base
-        for change in joint:
-            evaluate(replace(base, **change))
-        for r in range(grid.rounds):
-            for axis in [*mixture_axes, proj_axis] if r == 0 else [proj_axis, *mixture_axes]:
-                current = best[1] if best is not None else base
-                for change in axis:
-                    evaluate(replace(current, **change))
-        if best is None:
+        def best_auc(st: Settings) -> float:
+            t = next((t for t in tried if t["settings"] == st), None)
+            vals = [v for v in (t["cv_auc"].values() if t else ()) if np.isfinite(v)]
+            return max(vals) if vals else float("-inf")
+
+        # (1) every transform with the screening mixtures.
+        for tkey in transforms:
+            for k, reg, cov in grid.screen:
+                evaluate(Settings(*tkey, k, reg, cov))
+        # (2) the mixture grid on the best transforms.
+        rank = sorted(
+            transforms,
+            key=lambda tk: (
+                -max(best_auc(Settings(tk[0], tk[1], tk[2], k, r, c)) for k, r, c in grid.screen)
+            ),
+        )
+        for tkey in rank[: max(1, grid.top_transforms)]:
+            for k in grid.n_components:
+                for reg in grid.reg_covar:
+                    for cov in grid.covariance_types:
+                        evaluate(Settings(*tkey, k, reg, cov))
+        if not oof:
             raise ValueError(
                 "model selection: no setting could be scored (too few samples of a class per fold)"
             )
-        auc, chosen, mode = best
-        at_chosen = next(t["cv_auc"] for t in tried if t["settings"] == chosen)
-        self.settings_ = chosen
-        self.validation_auc_ = dict(at_chosen)
+        # (3) combine, per mode; the mode with the better combined out-of-fold AUC wins.
+        combos = {}
+        for m in modes:
+            cands = [st for (st, mm) in oof if mm == m]
+            if cands:
+                combos[m] = self._combine(cands, [oof[(st, m)] for st in cands], y)
+        mode = max(combos, key=lambda m: combos[m]["cv_auc"])
+        combo = combos[mode]
+        self.mode_ = mode  # type: ignore[assignment]
+
+        # Fit the chosen members on every row (one input stage per distinct transform).
+        stage_of: dict[tuple[str, str, int], int] = {}
+        data: list[np.ndarray] = []
+        members: list[Member] = []
+        for st, w in zip(combo["settings"], combo["weights"], strict=True):
+            key = st.transform()
+            if key not in stage_of:
+                stage, Z = self._fit_stage(X, y, st)
+                stage_of[key] = len(self.stages_)
+                self.stages_.append(stage)
+                data.append(Z)
+            j = stage_of[key]
+            members.append(self._fit_member(data[j], y, st, mode, j, w))
+        self.members_ = members
+        self.bias_ = combo["bias"]
+        self.settings_ = members[0].settings
+        at_first = next(t["cv_auc"] for t in tried if t["settings"] == self.settings_)
+        self.validation_auc_ = {**at_first, "combined": combo["cv_auc"]}
+        # Threshold: Youden-optimal on the combined out-of-fold scores (held-out objects).
+        self.threshold_choice_ = self._youden(combo["oof"], y)
+        self.threshold_choice_.note = (
+            "Youden-optimal on the combined out-of-fold scores of the model selection"
+        )
+        self.threshold_ = self.threshold_choice_.threshold
         self.selection_ = {
-            "chosen": dataclasses.asdict(chosen),
-            "label": chosen.label(),
+            "label": " + ".join(
+                f"{w:.3g} x [{st.label()}]"
+                for st, w in zip(combo["settings"], combo["weights"], strict=True)
+            ),
+            "members": [
+                {"settings": dataclasses.asdict(st), "label": st.label(), "weight": w}
+                for st, w in zip(combo["settings"], combo["weights"], strict=True)
+            ],
+            "bias": combo["bias"],
+            "combine": grid.combine,
+            "calibrated": grid.calibrate,
             "mode": mode,
-            "cv_auc": auc,
+            "cv_auc": combo["cv_auc"],
+            "cv_auc_by_mode": {m: c["cv_auc"] for m, c in combos.items()},
+            "best_single_cv_auc": combo["best_single"],
             "folds": len(folds),
             "grouped": grouped,
+            "top_transforms": [
+                Settings(*tk).label().split(" K=")[0] for tk in rank[: grid.top_transforms]
+            ],
             "seconds": time.perf_counter() - t0,
-            "budget_exhausted": time.perf_counter() - t0 > self.select_seconds,
+            "budget_exhausted": exhausted,
             "tried": [
                 {"label": t["settings"].label(), **{f"auc_{m}": v for m, v in t["cv_auc"].items()}}
                 for t in tried
             ],
         }
 
+    def _combine(
+        self, cands: list[Settings], scores: list[np.ndarray], y: np.ndarray
+    ) -> dict[str, Any]:
+        """Combine candidates' out-of-fold scores: weights and bias of score = bias + sum w_i
+        s_i, the chosen candidates, the combined out-of-fold scores and their ROC AUC."""
+        from sklearn.metrics import roc_auc_score
+
+        grid = self.select_grid
+        S = np.column_stack(scores)
+        sd = S.std(axis=0)
+        sd = np.where(sd > 0, sd, 1.0)
+        single = np.array([roc_auc_score(y, S[:, i]) for i in range(S.shape[1])])
+        if grid.combine == "best":
+            keep = [int(np.argmax(single))]
+            w_std = np.ones(1)
+            b = 0.0
+        else:
+            Zs = S / sd
+            w_all, _ = _nonneg_logistic(Zs, y, grid.stack_penalty)
+            order = np.argsort(-w_all, kind="stable")
+            keep = [int(i) for i in order[: grid.max_members] if w_all[i] > 1e-6 * w_all.max()]
+            if not keep:  # every weight zero: the best single candidate
+                keep = [int(np.argmax(single))]
+            w_std, b = _nonneg_logistic(Zs[:, keep], y, grid.stack_penalty)
+            if not (w_std > 0).any():
+                keep, w_std, b = [int(np.argmax(single))], np.ones(1), 0.0
+        weights = w_std / sd[keep] if grid.combine == "stack" else w_std
+        comb = S[:, keep] @ weights + b
+        if grid.calibrate:
+            a, c = _platt(comb, y)
+            weights, b, comb = a * weights, a * b + c, a * comb + c
+        nz = weights > 0
+        chosen = [cands[i] for i, z in zip(keep, nz, strict=True) if z]
+        return {
+            "settings": chosen,
+            "weights": [float(w) for w in weights[nz]],
+            "bias": float(b),
+            "oof": comb,
+            "cv_auc": float(roc_auc_score(y, comb)),
+            "best_single": float(single.max()),
+        }
+
     def _cv_auc(self, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None, mode: str) -> float:
         from sklearn.metrics import roc_auc_score
-        from sklearn.model_selection import GroupKFold, StratifiedKFold
 
-        splitter: Any
-        if groups is not None and len(np.unique(groups)) >= self.n_splits:
-            splitter = GroupKFold(n_splits=self.n_splits)
-            splits = splitter.split(X, y, groups)
-        else:
-            splitter = StratifiedKFold(self.n_splits, shuffle=True, random_state=self.random_state)
-            splits = splitter.split(X, y)
+        splits = self._folds(X, y, groups, self.n_splits)
         scores = np.full(len(y), np.nan)
+        st = self._settings()
         for train, test in splits:
             if len(np.unique(y[train])) < 2 or (y[train] == 1).sum() < self.n_components:
                 continue
@@ -470,13 +684,21 @@ class StabilityEstimator:
                 continue
             fold = replace(self, mode=mode, select=False)  # type: ignore[arg-type]  # unfitted
             fold.mode_ = mode  # type: ignore[assignment]
-            fold.settings_ = self.settings_
-            fold._fit_mixtures(X[train], y[train], mode)
+            fold._fit_single(X[train], y[train], mode, st)
             scores[test] = fold.score(X[test])
         ok = np.isfinite(scores)
         if ok.sum() < 2 or len(np.unique(y[ok])) < 2:
             return float("nan")
         return float(roc_auc_score(y[ok], scores[ok]))
+
+    def _youden(self, scores: np.ndarray, y: np.ndarray) -> ThresholdChoice:
+        from sklearn.metrics import roc_curve
+
+        fpr, tpr, thr = roc_curve(y, scores)
+        finite = np.isfinite(thr)
+        fpr, tpr, thr = fpr[finite], tpr[finite], thr[finite]
+        best = int(np.argmax(tpr - fpr))  # Youden's J: the ROC point farthest above chance
+        return ThresholdChoice(float(thr[best]), float(tpr[best]), float(fpr[best]))
 
     def _choose_threshold(self, scores: np.ndarray, y: np.ndarray) -> ThresholdChoice:
         from sklearn.metrics import roc_curve
@@ -532,18 +754,18 @@ class StabilityEstimator:
 
     # -- inference (training side; the controller uses the C++ core) -----------------------------
     def score(self, X: npt.ArrayLike) -> np.ndarray:
-        """Higher = more stable: log p_stable(z), minus log p_unstable(z) in ratio mode."""
-        if self.stable_ is None:
+        """Higher = more stable: bias + sum over members of weight x (log p_stable(z), minus
+        log p_unstable(z) in ratio mode); one member of weight 1 and bias 0 unless selected."""
+        if not self.members_:
             raise RuntimeError("StabilityEstimator is not fitted")
         Xa = np.asarray(X, dtype=np.float64)
-        assert self.mean_ is not None
-        d = self.mean_.shape[0]
+        d = self.stages_[0].dim
         if Xa.ndim != 2 or Xa.shape[1] != d:
             raise ValueError(f"X must have shape (n, {d}), got {Xa.shape}")
-        Z = self._standardise(Xa)
-        s: np.ndarray = self.stable_.score_samples(Z)
-        if self.unstable_ is not None:
-            s = s - self.unstable_.score_samples(Z)
+        Z = [stage.apply(Xa) for stage in self.stages_]
+        s = np.full(Xa.shape[0], self.bias_)
+        for m in self.members_:
+            s = s + m.weight * m.score(Z[m.stage])
         return s
 
     @property
@@ -564,10 +786,11 @@ class StabilityEstimator:
         data_sha: str | None = None,
         metrics: dict[str, Any] | None = None,
     ) -> Path:
-        """Write the model file the C++ core loads (``agpt.core.load_stability``)."""
-        from agpt.learning.export import export_stability
+        """Write the model file the C++ core loads (``agpt.core.load_stability``): the format-2/3
+        layout for one member of weight 1, the format-4 ensemble layout otherwise."""
+        from agpt.learning.export import export_stability, export_stability_ensemble
 
-        if self.stable_ is None or self.threshold_ is None:
+        if not self.members_ or self.threshold_ is None:
             raise RuntimeError("StabilityEstimator is not fitted")
         choice = self.threshold_choice_
         extra = {}
@@ -581,22 +804,81 @@ class StabilityEstimator:
             sel = {k: v for k, v in self.selection_.items() if k != "tried"}
             all_metrics["selection"] = {**sel, "tried": len(self.selection_["tried"])}
         all_metrics.update(metrics or {})
+        if self.is_ensemble:
+            extra["agpt.stability.members"] = json.dumps(
+                [dataclasses.asdict(m.settings) for m in self.members_]
+            )
+            return export_stability_ensemble(
+                self.stages_,
+                [(m.stage, m.stable, m.unstable, m.weight) for m in self.members_],
+                path,
+                bias=self.bias_,
+                threshold=self.threshold_,
+                features=features,
+                data_sha=data_sha,
+                metrics=all_metrics,
+                extra=extra,
+            )
+        stage = self.stages_[0]
         return export_stability(
             self.stable_,
             path,
             threshold=self.threshold_,
             unstable_gmm=self.unstable_,
-            mean=self.mean_,
-            scale=self.scale_,
+            mean=stage.mean,
+            scale=stage.scale,
             features=features,
             data_sha=data_sha,
             metrics=all_metrics,
             extra=extra,
-            log1p_scale=self.log1p_scale_,
-            quantile_x=self.quantile_x_,
-            quantile_z=self.quantile_z_,
-            projection=self.projection_,
+            log1p_scale=stage.log1p_scale,
+            quantile_x=stage.quantile_x,
+            quantile_z=stage.quantile_z,
+            projection=stage.projection,
         )
+
+
+def _nonneg_logistic(Z: np.ndarray, y: np.ndarray, penalty: float) -> tuple[np.ndarray, float]:
+    """Weights w >= 0 and a free intercept b minimising the mean log-loss of P(stable) =
+    sigmoid(b + Z w) plus ``penalty`` x |w|^2 (L-BFGS-B; deterministic)."""
+    from scipy.optimize import minimize
+
+    n, m = Z.shape
+    t = 2.0 * y - 1.0  # +1 stable, -1 unstable
+
+    def f(theta: np.ndarray) -> tuple[float, np.ndarray]:
+        w, b = theta[:m], theta[m]
+        margin = t * (Z @ w + b)
+        loss = np.logaddexp(0.0, -margin)
+        r = -t * _sigmoid(-margin) / n  # d loss / d (Z w + b), per row
+        grad = np.concatenate([Z.T @ r + 2.0 * penalty * w, [r.sum()]])
+        return float(loss.mean() + penalty * w @ w), grad
+
+    x0 = np.zeros(m + 1)
+    res = minimize(
+        f,
+        x0,
+        jac=True,
+        method="L-BFGS-B",
+        bounds=[(0.0, None)] * m + [(None, None)],
+        options={"maxiter": 500},
+    )
+    return np.asarray(res.x[:m]), float(res.x[m])
+
+
+def _platt(s: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """(a, c) of P(stable) = sigmoid(a s + c) by maximum likelihood, a kept > 0 (a ranking is
+    never reversed: a flat or inverted score keeps its scale, a = 1)."""
+    sd = float(s.std()) or 1.0
+    z = s / sd
+    w, c = _nonneg_logistic(z[:, None], y, 1e-6)
+    a = float(w[0]) / sd
+    return (a, c) if a > 0 else (1.0, 0.0)
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    out: np.ndarray = np.exp(-np.logaddexp(0.0, -x))
+    return out
 
 
 def fit_gmm(

@@ -239,32 +239,15 @@ def svm_method() -> Method:
     return fit
 
 
-def table_grid() -> Any:
-    """The selection grid a table gets: the estimator's default compressions and projections,
-    mixtures regularised hard (reg_covar 1 or 3 on unit-variance inputs; 1, 2 or 4 components,
-    full or diagonal). With a few thousand rows of a real sensor the weaker reg_covar values of
-    the default grid won the inner folds by noise and lost on the held-out objects (this grid
-    was settled on the BioTac table's folds: docs/training/real_data.md)."""
-    from agpt.learning.stability import SelectGrid, Settings
-
-    return SelectGrid(
-        n_components=(1, 2, 4),
-        reg_covar=(1.0, 3.0),
-        covariance_types=("full", "diag"),
-        base=Settings(projection="pls", n_projection=8, n_components=2, reg_covar=1.0),
-    )
-
-
 def shipped_settings(
     n_features: int, seed: int = 0, pressure_columns: Sequence[int] = ()
 ) -> dict[str, Any]:
-    """The estimator a table gets: model selection on :func:`table_grid` (compression none,
-    quantile or woe; log1p too when ``pressure_columns`` name heavy-tailed pressures),
-    k-means++ seeding."""
+    """The estimator a table gets: model selection on the estimator's default candidate space
+    (:class:`agpt.learning.stability.SelectGrid`; log1p too when ``pressure_columns`` name
+    heavy-tailed pressures), stacked and calibrated, k-means++ seeding."""
     return {
         "mode": "auto",
         "select": True,
-        "select_grid": table_grid(),
         "init_params": "k-means++",
         "compress_columns": tuple(pressure_columns),
         "random_state": seed,

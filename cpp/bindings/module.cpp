@@ -236,7 +236,7 @@ PYBIND11_MODULE(AGPT_MODULE_NAME, m) {
   py::class_<StabilityScorer, std::shared_ptr<StabilityScorer>>(
       m, "StabilityScorer", py::module_local(),
       "Compress, standardise, optionally project, then GMM density or stable/unstable "
-      "log-likelihood ratio; higher = stabler.")
+      "log-likelihood ratio (a weighted sum over members in an ensemble); higher = stabler.")
       .def_static(
           "from_arrays",
           [](const std::map<std::string, py::array>& tensors, const Metadata& meta) {
@@ -264,6 +264,12 @@ PYBIND11_MODULE(AGPT_MODULE_NAME, m) {
                              "The mixtures' dimension (the projection's rows, else dim).")
       .def_property_readonly("has_projection", &StabilityScorer::has_projection)
       .def_property_readonly("has_quantiles", &StabilityScorer::has_quantiles)
+      .def_property_readonly("n_members", &StabilityScorer::n_members,
+                             "Mixtures (or stable/unstable pairs) summed into the score.")
+      .def_property_readonly("n_stages", &StabilityScorer::n_stages,
+                             "Input stages (compression, standardisation, projection).")
+      .def_property_readonly("bias", &StabilityScorer::bias,
+                             "The constant added to the weighted sum of the members' scores.")
       .def_property_readonly("threshold", &StabilityScorer::threshold)
       .def_property_readonly("mode", [](const StabilityScorer& s) {
         return s.mode() == StabilityScorer::Mode::Ratio ? "ratio" : "density";

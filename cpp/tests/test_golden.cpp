@@ -63,6 +63,21 @@ TEST(projected_gmm_ratio_matches_python_golden) {
   }
 }
 
+TEST(stability_ensemble_matches_python_golden) {
+  // Format 4: three ratio members on two input stages, weights and a bias.
+  ModelFile f = golden("stability_ensemble.safetensors");
+  check_kind(f, "stability");
+  auto scorer = StabilityScorer::from_tensors(f.tensors, f.metadata);
+  const Tensor& x = f.tensors.at("golden.x");
+  const Tensor& score = f.tensors.at("golden.score");
+  CHECK(scorer->n_members() == 3 && scorer->n_stages() == 2);
+  CHECK(scorer->bias() == -0.4 && scorer->threshold() == 0.1);
+  CHECK(scorer->mode() == StabilityScorer::Mode::Ratio);
+  for (std::int64_t i = 0; i < x.shape[0]; ++i) {
+    CHECK_REL(scorer->score(x.as<double>() + i * x.shape[1]), score.as<double>()[i], 1e-9);
+  }
+}
+
 TEST(mlp_matches_torch_golden) {
   ModelFile f = golden("initial_grasp.safetensors");
   check_kind(f, "initial_grasp");

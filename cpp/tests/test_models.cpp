@@ -27,13 +27,15 @@ TEST(truncated_files_are_refused) {
 TEST(wrong_kind_and_version) {
   ModelFile f = golden("adaptation.safetensors");
   CHECK_THROWS(check_kind(f, "stability"), ModelError, "expected 'stability'");
-  f.metadata["agpt.format_version"] = "4";
+  f.metadata["agpt.format_version"] = "5";
   CHECK_THROWS(check_kind(f, "adaptation"), ModelError, "agpt.format_version");
   f.metadata["agpt.format_version"] = "1";  // files from before output.skip / input.log1p_scale
   check_kind(f, "adaptation");
   f.metadata["agpt.format_version"] = "2";
   check_kind(f, "adaptation");
   f.metadata["agpt.format_version"] = "3";  // files with a projection or quantile tables
+  check_kind(f, "adaptation");
+  f.metadata["agpt.format_version"] = "4";  // stability ensembles
   check_kind(f, "adaptation");
 }
 
@@ -47,6 +49,47 @@ TEST(projected_stability_file_is_version_3_and_refused_by_an_older_reader) {
   f.metadata["agpt.format_version"] = "2";
   CHECK_THROWS(StabilityScorer::from_tensors(f.tensors, f.metadata), ModelError,
                "needs agpt.format_version 3");
+}
+
+TEST(stability_ensemble_is_version_4_and_refused_by_an_older_reader) {
+  ModelFile f = golden("stability_ensemble.safetensors");
+  CHECK(f.metadata.at("agpt.format_version") == "4");
+  check_kind(f, "stability");
+  // A core that reads up to version 3 (the one before the ensemble layout) refuses the file.
+  CHECK_THROWS(check_kind(f, "stability", 3), ModelError, "reads versions 1 to 3");
+  // Stamped 3, such a core would not know the ensemble tensors: this one refuses it too.
+  f.metadata["agpt.format_version"] = "3";
+  CHECK_THROWS(StabilityScorer::from_tensors(f.tensors, f.metadata), ModelError,
+               "needs agpt.format_version 4");
+}
+
+TEST(stability_ensemble_checks_name_the_tensor) {
+  {
+    ModelFile f = golden("stability_ensemble.safetensors");
+    double* s = reinterpret_cast<double*>(f.tensors.at("ensemble.stage").bytes.data());
+    s[1] = 2.0;  // there are two stages, 0 and 1
+    CHECK_THROWS(StabilityScorer::from_tensors(f.tensors, f.metadata), ModelError,
+                 "ensemble.stage");
+  }
+  {
+    ModelFile f = golden("stability_ensemble.safetensors");
+    double* w = reinterpret_cast<double*>(f.tensors.at("ensemble.weights").bytes.data());
+    w[2] = 0.0;
+    CHECK_THROWS(StabilityScorer::from_tensors(f.tensors, f.metadata), ModelError,
+                 "must be positive");
+  }
+  {
+    ModelFile f = golden("stability_ensemble.safetensors");
+    f.tensors.erase("member1.unstable.means");
+    CHECK_THROWS(StabilityScorer::from_tensors(f.tensors, f.metadata), ModelError,
+                 "member1.unstable.means");
+  }
+  {
+    ModelFile f = golden("stability_ensemble.safetensors");
+    f.tensors.erase("ensemble.bias");
+    CHECK_THROWS(StabilityScorer::from_tensors(f.tensors, f.metadata), ModelError,
+                 "ensemble.bias");
+  }
 }
 
 TEST(projected_stability_shape_and_knot_checks) {

@@ -98,6 +98,23 @@ TEST(projected_scorer_allocates_nothing) {
   CHECK(g_mallocs == 0);
 }
 
+TEST(ensemble_scorer_allocates_nothing) {
+  // Format 4: every stage and member runs in workspaces made at load time.
+  ModelFile f = golden("stability_ensemble.safetensors");
+  auto scorer = StabilityScorer::from_tensors(f.tensors, f.metadata);
+  const Tensor& x = f.tensors.at("golden.x");
+  double sink = 0.0;
+  {
+    Guard guard;
+    for (int rep = 0; rep < 3; ++rep) {
+      for (std::int64_t i = 0; i < x.shape[0]; ++i) sink += scorer->score(x.as<double>() + i * x.shape[1]);
+    }
+  }
+  CHECK(std::isfinite(sink));
+  CHECK(g_news == 0);
+  CHECK(g_mallocs == 0);
+}
+
 TEST(counters_do_see_allocations) {
   // The counters are live: an allocation inside the guard window is counted.
   Eigen::VectorXd* v = nullptr;

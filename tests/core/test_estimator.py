@@ -203,43 +203,141 @@ def test_a_projected_file_claiming_version_2_is_refused(tmp_path: Path) -> None:
         .save(tmp_path / "s.safetensors")
     )
     tensors, meta = load_file(str(path)), read_metadata(path)
-    assert meta["agpt.format_version"] == "3" and native.MODEL_FORMAT_VERSION == 3
+    assert meta["agpt.format_version"] == "3" and native.MODEL_FORMAT_VERSION == 4
     meta["agpt.format_version"] = "2"
     save_file(tensors, str(path), metadata=meta)
     with pytest.raises(ModelError, match=r"input\.projection.*needs agpt\.format_version 3"):
         load_stability(path)
 
 
-def test_selection_picks_the_best_grouped_cv_setting(tmp_path: Path) -> None:
-    from agpt.learning.stability import SelectGrid, Settings
+def _small_grid(**kw: object) -> object:
+    from agpt.learning.stability import SelectGrid
 
+    base = {
+        "compressions": ("none", "quantile"),
+        "projections": (("none", 0), ("pls", 3)),
+        "screen": ((1, 0.1, "full"),),
+        "top_transforms": 2,
+        "n_components": (1, 2),
+        "reg_covar": (0.1, 1.0),
+        "covariance_types": ("full",),
+    }
+    base.update(kw)
+    return SelectGrid(**base)  # type: ignore[arg-type]
+
+
+def test_selection_stacks_grouped_cv_candidates_and_core_agrees(tmp_path: Path) -> None:
     X, y, groups = _data(10, n=400)
-    grid = SelectGrid(
-        compressions=("none", "quantile"),
-        projections=(("none", 0), ("pls", 3)),
-        n_components=(1, 2),
-        reg_covar=(0.1,),
-        covariance_types=("full",),
-        base=Settings(n_components=1, reg_covar=0.1),
-    )
+    grid = _small_grid()
     est = StabilityEstimator(
         mode="auto", select=True, select_folds=3, select_grid=grid, select_seconds=1e9
-    ).fit(X, y, groups=groups)
+    ).fit(X, y, groups=groups)  # type: ignore[arg-type]
     sel = est.selection_
     assert sel["grouped"] and sel["folds"] == 3
-    best = max(max(v for k, v in t.items() if k.startswith("auc_")) for t in sel["tried"])
-    assert sel["cv_auc"] == best
-    assert est.settings_ is not None and est.settings_.label() == sel["label"]
-    assert est.mode_ == sel["mode"]
-    # Deterministic: the same data give the same choice.
+    # Screen: 2 x 2 transforms; then the 2 x 2 mixture grid on the 2 best.
+    assert len(sel["tried"]) == 4 + 2 * 4 - 2
+    assert est.mode_ == sel["mode"] and set(sel["cv_auc_by_mode"]) == {"density", "ratio"}
+    assert 1 <= len(est.members_) <= grid.max_members  # type: ignore[attr-defined]
+    assert all(m.weight > 0 for m in est.members_)
+    assert len(sel["members"]) == len(est.members_)
+    # The combination is fitted on the out-of-fold scores: it is at least as good there as the
+    # best single candidate, up to the penalty.
+    assert sel["cv_auc"] >= sel["best_single_cv_auc"] - 0.01
+    # Deterministic: the same data give the same model.
     again = StabilityEstimator(
         mode="auto", select=True, select_folds=3, select_grid=grid, select_seconds=1e9
-    ).fit(X, y, groups=groups)
+    ).fit(X, y, groups=groups)  # type: ignore[arg-type]
     assert again.selection_["label"] == sel["label"]
     np.testing.assert_array_equal(again.score(X), est.score(X))
     core = load_stability(est.save(tmp_path / "s.safetensors"))
-    assert_rel_close(core.score_batch(X), est.score(X), 1e-9)
+    assert core.metadata["agpt.format_version"] == "4"
+    assert core.native.n_members == len(est.members_)
+    assert core.native.n_stages == len(est.stages_)
+    assert core.native.bias == est.bias_
+    assert core.threshold == est.threshold
+    far = np.vstack([X, X[:5] * 50.0, X[:5] * -2.0])
+    assert_rel_close(core.score_batch(np.ascontiguousarray(far)), est.score(far), 1e-9)
     assert core.metrics["selection"]["label"] == sel["label"]
+
+
+def test_calibrated_selection_scores_are_log_odds() -> None:
+    """The combined score is mapped to a log-odds of stable on the out-of-fold scores: about as
+    many grasps above 0 as are stable, and a threshold near 0."""
+    X, y, groups = _data(6, n=500)
+    est = StabilityEstimator(
+        mode="ratio", select=True, select_folds=3, select_grid=_small_grid(), select_seconds=1e9
+    ).fit(X, y, groups=groups)
+    p = 1.0 / (1.0 + np.exp(-est.score(X)))
+    assert abs(p.mean() - y.mean()) < 0.1
+
+
+def test_single_best_selection_without_calibration_is_one_member() -> None:
+    X, y, groups = _data(6, n=300)
+    grid = _small_grid(combine="best", calibrate=False)
+    est = StabilityEstimator(
+        mode="ratio", select=True, select_folds=3, select_grid=grid, select_seconds=1e9
+    ).fit(X, y, groups=groups)
+    assert len(est.members_) == 1 and est.members_[0].weight == 1.0 and est.bias_ == 0.0
+    best = max(t["auc_ratio"] for t in est.selection_["tried"])
+    assert est.selection_["cv_auc"] == pytest.approx(best)
+    assert not est.is_ensemble  # written in the single-mixture layout (format 2 or 3)
+
+
+def test_ensemble_file_is_version_4_and_refused_when_stamped_older(tmp_path: Path) -> None:
+    """A core before the ensemble layout (version 3) would not know stage*/member*/ensemble.*:
+    the file says 4, which such a core refuses (cpp/tests/test_models.cpp), and stamped 3 this
+    core refuses it too; a version this core does not know is refused as well."""
+    from safetensors.numpy import load_file, save_file
+
+    from agpt.core import ModelError, native
+    from agpt.core.models import read_metadata
+
+    X, y, groups = _data(8, n=300)
+    path = (
+        StabilityEstimator(mode="ratio", select=True, select_folds=3, select_grid=_small_grid())
+        .fit(X, y, groups=groups)
+        .save(tmp_path / "s.safetensors")
+    )
+    tensors, meta = load_file(str(path)), read_metadata(path)
+    assert meta["agpt.format_version"] == "4" and native.MODEL_FORMAT_VERSION == 4
+    assert "ensemble.weights" in tensors and "stage0.input.mean" in tensors
+    meta["agpt.format_version"] = "3"
+    save_file(tensors, str(path), metadata=meta)
+    with pytest.raises(ModelError, match=r"needs agpt\.format_version 4, the file says 3"):
+        load_stability(path)
+    meta["agpt.format_version"] = "5"
+    save_file(tensors, str(path), metadata=meta)
+    with pytest.raises(ModelError, match="reads versions 1 to 4"):
+        load_stability(path)
+
+
+@pytest.mark.parametrize(
+    ("edit", "pattern"),
+    [
+        (lambda t: t.pop("ensemble.bias"), "ensemble.bias"),
+        (lambda t: t.update({"ensemble.stage": t["ensemble.stage"] + 7}), "not a stage index"),
+        (lambda t: t.update({"ensemble.weights": -t["ensemble.weights"]}), "positive"),
+        (lambda t: t.pop("member0.unstable.weights"), "member0.unstable.weights"),
+        (lambda t: t.pop("stage0.input.scale"), "stage0.input.scale"),
+    ],
+)
+def test_bad_ensemble_files_name_the_tensor(tmp_path: Path, edit, pattern: str) -> None:
+    from safetensors.numpy import load_file, save_file
+
+    from agpt.core import ModelError
+    from agpt.core.models import read_metadata
+
+    X, y, groups = _data(8, n=300)
+    path = (
+        StabilityEstimator(mode="ratio", select=True, select_folds=3, select_grid=_small_grid())
+        .fit(X, y, groups=groups)
+        .save(tmp_path / "s.safetensors")
+    )
+    tensors, meta = load_file(str(path)), read_metadata(path)
+    edit(tensors)
+    save_file(tensors, str(path), metadata=meta)
+    with pytest.raises(ModelError, match=pattern):
+        load_stability(path)
 
 
 def test_bad_projection_setting_is_refused() -> None:
@@ -249,18 +347,31 @@ def test_bad_projection_setting_is_refused() -> None:
 
 
 def test_the_shipped_stability_model_scores_as_its_tensors_say(models_dir: Path) -> None:
-    """The shipped file is scored as its tensors say, whichever stages it carries (log1p,
-    knot map, projection): computed here with numpy and scikit-learn arithmetic."""
+    """The shipped file is scored as its tensors say, whichever layout and stages it carries
+    (log1p, knot map, projection; one mixture or an ensemble): computed here with numpy and
+    scikit-learn arithmetic."""
     from safetensors.numpy import load_file
-    from sklearn.mixture import GaussianMixture
-
-    from agpt.learning.stability import apply_quantiles
 
     path = models_dir / "stability.safetensors"
     t = load_file(str(path))
     core = load_stability(path)
-    staged = any(k in t for k in ("input.projection", "input.quantile_x"))
-    assert core.metadata["agpt.format_version"] == ("3" if staged else "2")
+    rng = np.random.default_rng(0)
+    x = np.abs(rng.normal(size=(50, core.dim))) * 30.0
+    ref = reference_stability_score(t, core.mode, x)
+    version = core.metadata["agpt.format_version"]
+    if "ensemble.weights" in t:
+        assert version == "4"
+    else:
+        staged = any(k in t for k in ("input.projection", "input.quantile_x"))
+        assert version == ("3" if staged else "2")
+    assert_rel_close(core.score_batch(x), ref, 1e-9)
+
+
+def reference_stability_score(t: dict[str, np.ndarray], mode: str, x: np.ndarray) -> np.ndarray:
+    """A stability file's score from its tensors alone (numpy + scikit-learn)."""
+    from sklearn.mixture import GaussianMixture
+
+    from agpt.learning.stability import apply_quantiles
 
     def gmm(prefix: str) -> GaussianMixture:
         g = GaussianMixture(n_components=len(t[f"{prefix}.weights"]), covariance_type="full")
@@ -268,37 +379,43 @@ def test_the_shipped_stability_model_scores_as_its_tensors_say(models_dir: Path)
         g.precisions_cholesky_ = t[f"{prefix}.precisions_cholesky"]
         return g
 
-    rng = np.random.default_rng(0)
-    x = np.abs(rng.normal(size=(50, core.dim))) * 30.0
-    c = t.get("input.log1p_scale", np.zeros(core.dim))
-    xc = x.copy()
-    xc[:, c > 0] = np.log1p(np.maximum(x[:, c > 0], 0.0) / c[c > 0])
-    if "input.quantile_x" in t:
-        xc = apply_quantiles(xc, t["input.quantile_x"], t["input.quantile_z"])
-    z = (xc - t["input.mean"]) / t["input.scale"]
-    if "input.projection" in t:
-        z = z @ t["input.projection"].T
-    assert core.native.mixture_dim == z.shape[1]
-    ref = gmm("stable").score_samples(z)
-    if core.mode == "ratio":
-        ref = ref - gmm("unstable").score_samples(z)
-    assert_rel_close(core.score_batch(x), ref, 1e-9)
+    def stage(pre: str) -> np.ndarray:
+        c = t.get(f"{pre}input.log1p_scale", np.zeros(x.shape[1]))
+        xc = x.copy()
+        xc[:, c > 0] = np.log1p(np.maximum(x[:, c > 0], 0.0) / c[c > 0])
+        if f"{pre}input.quantile_x" in t:
+            xc = apply_quantiles(xc, t[f"{pre}input.quantile_x"], t[f"{pre}input.quantile_z"])
+        z = (xc - t[f"{pre}input.mean"]) / t[f"{pre}input.scale"]
+        if f"{pre}input.projection" in t:
+            z = z @ t[f"{pre}input.projection"].T
+        return z
+
+    def member(pre: str, z: np.ndarray) -> np.ndarray:
+        s: np.ndarray = gmm(f"{pre}stable").score_samples(z)
+        if mode == "ratio":
+            s = s - gmm(f"{pre}unstable").score_samples(z)
+        return s
+
+    if "ensemble.weights" not in t:
+        return member("", stage(""))
+    out = np.full(len(x), float(t["ensemble.bias"][0]))
+    for i, (w, j) in enumerate(zip(t["ensemble.weights"], t["ensemble.stage"], strict=True)):
+        out = out + w * member(f"member{i}.", stage(f"stage{int(j)}."))
+    return out
 
 
 def test_log_odds_compression_scores_the_same_in_core(tmp_path: Path) -> None:
     """compress=woe: per-feature binned log-odds (knot values not monotone), through the
     core's quantile map."""
-    from agpt.learning.stability import SelectGrid, Settings
-
     X, y, groups = _data(9)
     X[:60, 2] = 300.0  # tied knots pool their rows
-    one = SelectGrid(
+    one = _small_grid(
         compressions=("woe",),
         projections=(("pls", 3),),
+        screen=((2, 0.1, "diag"),),
         n_components=(2,),
         reg_covar=(0.1,),
         covariance_types=("diag",),
-        base=Settings(projection="pls", n_projection=3, n_components=2, reg_covar=0.1),
     )
     est = StabilityEstimator(mode="ratio", select=True, select_folds=3, select_grid=one).fit(
         X, y, groups=groups

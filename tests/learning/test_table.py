@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("sklearn")
 
 from agpt.core import load_stability
-from agpt.learning.stability import SelectGrid, Settings, StabilityEstimator
+from agpt.learning.stability import SelectGrid, StabilityEstimator
 from agpt.learning.table import TableError, load_table, main
 from tests.core.helpers import assert_rel_close
 
@@ -48,12 +48,13 @@ def test_real_data_subsample_selects_by_grouped_cv_and_core_agrees(tmp_path: Pat
     )
     X, y, g = table.X[rows], table.y[rows], table.groups[rows]
     grid = SelectGrid(
-        compressions=("none", "quantile"),
+        compressions=("none", "quantile", "woe"),
         projections=(("pls", 4), ("pca", 4)),
+        screen=((1, 1.0, "full"),),
+        top_transforms=2,
         n_components=(1, 2),
-        reg_covar=(0.3, 1.0),
+        reg_covar=(0.1, 1.0),
         covariance_types=("full",),
-        base=Settings(n_components=1, reg_covar=0.3),
     )
     est = StabilityEstimator(
         mode="auto",
@@ -66,14 +67,18 @@ def test_real_data_subsample_selects_by_grouped_cv_and_core_agrees(tmp_path: Pat
     ).fit(X, y, groups=g)
     sel = est.selection_
     assert sel["grouped"] and sel["folds"] == 4
-    assert len(sel["tried"]) > 4
-    assert sel["cv_auc"] == max(
-        max(v for k, v in t.items() if k.startswith("auc_")) for t in sel["tried"]
-    )
+    assert len(sel["tried"]) == 6 + 2 * 4 - 2  # screen 3 x 2 transforms, then 2 x 4 mixtures
+    # The members are candidates the grouped CV scored, weighted by the stack on their
+    # out-of-fold scores; the two best-screened transforms got the mixture grid.
+    labels = {t["label"] for t in sel["tried"]}
+    assert {m["label"] for m in sel["members"]} <= labels
+    assert len(sel["top_transforms"]) == 2
+    assert sel["cv_auc"] >= sel["best_single_cv_auc"] - 0.01
     path = est.save(tmp_path / "real.safetensors", features=table.features)
     core = load_stability(path)
-    assert core.metadata["agpt.format_version"] == "3"  # every setting in the grid projects
+    assert core.metadata["agpt.format_version"] == "4"  # a stacked, calibrated ensemble
     assert core.features == table.features
+    assert core.native.n_members == len(est.members_)
     assert_rel_close(core.score_batch(np.ascontiguousarray(table.X)), est.score(table.X), 1e-9)
 
 

@@ -42,28 +42,15 @@ class GmmScorer {
   mutable Eigen::VectorXd lp_; // workspace (K)
 };
 
-/// What the controller's stability check runs: per-feature compression (optional: log1p and/or a
-/// Gaussianising quantile table), input standardisation, an optional learned linear projection
-/// u = P z onto the mixtures' p dimensions, then either the density log p_stable(u) (the paper's
-/// one-class form) or the class-conditional log-likelihood ratio log p_stable(u) - log
-/// p_unstable(u); "stable" when the score is above the threshold.
-class StabilityScorer {
+/// One input chain of a stability model: raw features x[d] -> the mixtures' input u[p]:
+/// per-feature compression (optional: log1p and/or a piecewise-linear knot map), the
+/// standardisation z = (x - mean) / scale, an optional learned linear projection u = P z.
+///
+/// Not thread-safe (owns its workspace). Real-time: apply() allocates nothing.
+class InputStage {
  public:
-  enum class Mode { Density, Ratio };
-
-  /// Without a projection the mixtures have dim() dimensions; set_projection() changes that.
-  StabilityScorer(Eigen::VectorXd mean, Eigen::VectorXd scale, GmmScorer stable,
-                  std::unique_ptr<GmmScorer> unstable, double threshold);
-  /// With a projection P [p, d]: the mixtures have p dimensions, the input d = P's columns.
-  StabilityScorer(Eigen::VectorXd mean, Eigen::VectorXd scale, MatrixXdR projection,
-                  GmmScorer stable, std::unique_ptr<GmmScorer> unstable, double threshold);
-
-  /// Builds from the tensors of a stability file: input.mean, input.scale, stable.{weights,
-  /// means, precisions_cholesky}, in ratio mode unstable.{...}, and optionally
-  /// input.log1p_scale [d] (see set_compression), input.quantile_x / input.quantile_z [d, q] (see
-  /// set_quantiles) and input.projection [p, d]. The last three need agpt.format_version >= 3
-  /// when the metadata gives a version (an older core would ignore them and mis-score).
-  static std::shared_ptr<StabilityScorer> from_tensors(const TensorDict& t, const Metadata& meta);
+  /// projection empty: u = z (p = d); else P [p, d].
+  InputStage(Eigen::VectorXd mean, Eigen::VectorXd scale, MatrixXdR projection);
 
   /// Compress heavy-tailed features before the standardisation: x_i <- log1p(max(x_i, 0) / c_i)
   /// where c_i > 0; c_i = 0 leaves feature i as it is. Tactile pressures span two decades and
@@ -78,16 +65,13 @@ class StabilityScorer {
   /// knot <= x. Bounded outputs: one far reading cannot dominate a Gaussian.
   void set_quantiles(const MatrixXdR& qx, const MatrixXdR& qz);
 
-  /// Real-time. Higher = more stable. x[dim()] must be finite (not checked here).
-  double score(const double* x) const;
+  /// Real-time. u for x[dim()]; the pointer stays valid until the next apply().
+  const double* apply(const double* x) const;
 
   int dim() const { return static_cast<int>(mean_.size()); }
-  /// The mixtures' dimension: the projection's rows, or dim() without a projection.
-  int mixture_dim() const { return stable_.dim(); }
+  int out_dim() const { return has_projection() ? static_cast<int>(proj_.rows()) : dim(); }
   bool has_projection() const { return proj_.size() > 0; }
   bool has_quantiles() const { return qx_.size() > 0; }
-  Mode mode() const { return unstable_ ? Mode::Ratio : Mode::Density; }
-  double threshold() const { return threshold_; }
 
  private:
   Eigen::VectorXd mean_;
@@ -96,11 +80,76 @@ class StabilityScorer {
   Eigen::VectorXd inv_compress_;      // 1 / c per feature (0 where not compressed)
   MatrixXdR qx_, qz_;                 // quantile knots [d, q] (empty: none)
   MatrixXdR proj_;                    // projection [p, d] (empty: none)
-  GmmScorer stable_;
-  std::unique_ptr<GmmScorer> unstable_;
-  double threshold_;
   mutable Eigen::VectorXd z_;  // workspace [d]
   mutable Eigen::VectorXd u_;  // workspace [p] (projection only)
+};
+
+/// What the controller's stability check runs: one or more members, each a mixture on the
+/// output of an input stage (InputStage), scored as the density log p_stable(u) (the paper's
+/// one-class form) or the class-conditional log-likelihood ratio log p_stable(u) - log
+/// p_unstable(u); the score is bias + sum_i w_i member_i (one member of weight 1 and bias 0 for
+/// the single-mixture files of format versions 1 to 3); "stable" when above the threshold.
+class StabilityScorer {
+ public:
+  enum class Mode { Density, Ratio };
+
+  struct Member {
+    int stage;
+    GmmScorer stable;
+    std::unique_ptr<GmmScorer> unstable;  // null in density mode
+    double weight;
+  };
+
+  /// One member, no projection: the mixtures have dim() dimensions.
+  StabilityScorer(Eigen::VectorXd mean, Eigen::VectorXd scale, GmmScorer stable,
+                  std::unique_ptr<GmmScorer> unstable, double threshold);
+  /// One member with a projection P [p, d]: the mixtures have p dimensions, the input d = P's
+  /// columns.
+  StabilityScorer(Eigen::VectorXd mean, Eigen::VectorXd scale, MatrixXdR projection,
+                  GmmScorer stable, std::unique_ptr<GmmScorer> unstable, double threshold);
+  /// An ensemble: stages with the same input dimension, members all of one mode, each on the
+  /// stage it names, with a positive finite weight.
+  StabilityScorer(std::vector<InputStage> stages, std::vector<Member> members, double bias,
+                  double threshold);
+
+  /// Builds from the tensors of a stability file. Single-mixture layout: input.mean,
+  /// input.scale, stable.{weights, means, precisions_cholesky}, in ratio mode unstable.{...},
+  /// and optionally input.log1p_scale [d] (see set_compression), input.quantile_x /
+  /// input.quantile_z [d, q] (see set_quantiles) and input.projection [p, d] (the last three
+  /// need agpt.format_version >= 3 when the metadata gives a version: an older core would
+  /// ignore them and mis-score). Ensemble layout (agpt.format_version >= 4): stage{j}.input.*
+  /// as above for each stage j, member{i}.stable.* / member{i}.unstable.*, ensemble.weights
+  /// [M], ensemble.stage [M] (stage indices) and ensemble.bias [1].
+  static std::shared_ptr<StabilityScorer> from_tensors(const TensorDict& t, const Metadata& meta);
+
+  /// Of the first (single-member: the only) stage; see InputStage.
+  void set_compression(const Eigen::VectorXd& c) { stages_.at(0).set_compression(c); }
+  void set_quantiles(const MatrixXdR& qx, const MatrixXdR& qz) {
+    stages_.at(0).set_quantiles(qx, qz);
+  }
+
+  /// Real-time. Higher = more stable. x[dim()] must be finite (not checked here).
+  double score(const double* x) const;
+
+  int dim() const { return stages_.front().dim(); }
+  /// The first member's mixture dimension (its stage's projection rows, or dim()).
+  int mixture_dim() const { return members_.front().stable.dim(); }
+  bool has_projection() const;
+  bool has_quantiles() const;
+  int n_members() const { return static_cast<int>(members_.size()); }
+  int n_stages() const { return static_cast<int>(stages_.size()); }
+  double bias() const { return bias_; }
+  Mode mode() const { return members_.front().unstable ? Mode::Ratio : Mode::Density; }
+  double threshold() const { return threshold_; }
+
+ private:
+  void check() const;
+
+  std::vector<InputStage> stages_;
+  std::vector<Member> members_;
+  double bias_ = 0.0;
+  double threshold_;
+  mutable std::vector<const double*> out_;  // workspace: each stage's output (no allocation)
 };
 
 }  // namespace agpt

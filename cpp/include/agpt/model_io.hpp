@@ -14,9 +14,10 @@ namespace agpt {
 /// Version 2 added the optional tensors output.skip (initial grasp) and input.log1p_scale
 /// (stability); a version-1 core would load such a file and silently ignore them, so files that
 /// may hold them say 2. Version 3 added the stability tensors input.projection,
-/// input.quantile_x and input.quantile_z (files without them still say 2). This build reads 1
-/// to 3.
-constexpr int kModelFormatVersion = 3;
+/// input.quantile_x and input.quantile_z (files without them still say 2). Version 4 added the
+/// stability ensemble layout (stage{j}.input.*, member{i}.*, ensemble.*; single-mixture files
+/// still say 2 or 3). This build reads 1 to 4.
+constexpr int kModelFormatVersion = 4;
 constexpr int kMinModelFormatVersion = 1;
 
 struct ModelFile {
