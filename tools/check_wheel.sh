@@ -70,6 +70,7 @@ say "running from $TMP/work"
   >"$TMP/eval.log" 2>&1 || { tail -20 "$TMP/eval.log"; die "agpt-eval run"; }
 [ -f "$TMP/work/eval/results.json" ] || die "agpt-eval wrote no results.json"
 "$V/agpt-train" --help >/dev/null || die "agpt-train --help"
+"$V/agpt-dataset" build --help >/dev/null || die "agpt-dataset build --help"
 after=$(find "$SITE" -type f -not -name '*.pyc' | sort | md5sum)
 [ "$before" = "$after" ] || die "a command wrote into the installed package"
 t_run=$(( $(date +%s) - t0 - t_build - t_install ))
