@@ -40,6 +40,32 @@ def per_call_us(core: Any, X: np.ndarray, n: int = 20000) -> dict[str, float]:
     return measure(lambda: score(x), n)
 
 
+def bootstrap_auc_difference(
+    y: np.ndarray, groups: np.ndarray, a: np.ndarray, b: np.ndarray, n: int = 2000, seed: int = 0
+) -> dict[str, float]:
+    """Pooled ROC AUC of scores a minus that of b on the same out-of-fold rows, with a 95 %
+    interval from resampling whole objects (the unit the folds hold out) with replacement."""
+    from sklearn.metrics import roc_auc_score
+
+    rng = np.random.default_rng(seed)
+    objs = np.unique(groups)
+    rows = {o: np.flatnonzero(groups == o) for o in objs}
+    diffs = []
+    for _ in range(n):
+        idx = np.concatenate([rows[o] for o in rng.choice(objs, size=len(objs), replace=True)])
+        if len(np.unique(y[idx])) < 2:
+            continue
+        diffs.append(roc_auc_score(y[idx], a[idx]) - roc_auc_score(y[idx], b[idx]))
+    d = np.asarray(diffs)
+    return {
+        "difference": float(roc_auc_score(y, a) - roc_auc_score(y, b)),
+        "ci_low": float(np.quantile(d, 0.025)),
+        "ci_high": float(np.quantile(d, 0.975)),
+        "p_below_zero": float(np.mean(d < 0)),
+        "resamples": len(d),
+    }
+
+
 def effect_table(selection: dict[str, Any]) -> list[str]:
     """Best cross-validated AUC for each value of each choice, over the settings tried."""
     tried = selection["tried"]
@@ -203,6 +229,7 @@ def main() -> int:
             for a in ablation
         ),
     ]
+    boot = bootstrap_auc_difference(y, g, evals[0].scores, evals[3].scores)
     met_forest = shipped_e["auc"] >= forest["auc"]
     met_095 = shipped_e["auc"] >= 0.95
     extra = [
@@ -212,7 +239,12 @@ def main() -> int:
         f"forest's **{forest['auc']:.4f}** in the same run "
         f"(mean of folds {shipped_e['mean_fold_auc']:.4f} vs {forest['mean_fold_auc']:.4f}). "
         f"Target ≥ the forest: **{'met' if met_forest else 'not met'}**; ≥ 0.95: "
-        f"**{'met' if met_095 else 'not met'}**.",
+        f"**{'met' if met_095 else 'not met'}**. The difference to the forest, "
+        f"{boot['difference']:+.4f}, has a 95 % interval of [{boot['ci_low']:+.4f}, "
+        f"{boot['ci_high']:+.4f}] when the {len(set(g.tolist()))} objects are resampled with "
+        f"replacement ({boot['resamples']} resamples; the estimator is below the forest in "
+        f"{100 * boot['p_below_zero']:.0f} % of them): on 41 objects the two cannot be told "
+        "apart.",
         "",
         "Every figure is nested: each outer training fold runs the whole model selection "
         "(grouped inner cross-validation over its own objects, the stacking weights, the "
@@ -317,6 +349,8 @@ def main() -> int:
             "dev_folds": list(DEV_FOLDS),
             "blind_auc": blind_auc,
             "ablation": ablation,
+            "vs_forest_bootstrap": boot,
+            "out_of_fold_scores": {e.name: e.scores for e in evals},
         },
     )
     print((args.out / "real_data.md").read_text())
