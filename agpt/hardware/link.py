@@ -300,7 +300,9 @@ class GripperLink(Gripper):
         if tick is None or now - tick > 4.0 * period:
             self._read_for = None
             return max(previous + period, now)
-        lead = min(self._rtt_s + self._guard_s, 0.8 * period)
+        # A read longer than a period (the EG2-4B1's two requests, a 16 ms latency timer) starts
+        # before the previous tick: back to back, each ending just before a tick.
+        lead = min(self._rtt_s + self._guard_s, 2.0 * period)
         k = int((now + lead - tick) // period) + 1
         self._read_for = tick + k * period
         return self._read_for - lead

@@ -213,20 +213,22 @@ def test_same_grasp_over_both_protocols(make_rig: Callable[..., Any], engine: An
                 assert counters["refusals"] == 0, counters
             rig.close()
         common = sorted(set(held[EG2_4C2.name]) & set(held[EG2_4B1.name]))
-        if common and sum(len(v) for v in held[EG2_4C2.name].values()) >= 2:
+        lifted = [o for o in common if min(held[EG2_4C2.name][o] + held[EG2_4B1.name][o]) > 0]
+        if lifted and sum(len(v) for v in held[EG2_4C2.name].values()) >= 2:
             break
     figures = "held (g) by initial grasp opening: " + "; ".join(
         f"{name} " + ", ".join(f"{o}: {[round(x, 1) for x in v]}" for o, v in sorted(d.items()))
         for name, d in held.items()
     )
     print(figures)
-    assert common, figures
+    assert lifted, figures  # an opening that lifted the bottle came up on both protocols
     for o in common:
-        # The same initial grasp: the same outcome and states on both protocols, every run.
+        # The same initial grasp: the same outcome and states on both protocols, every run
+        # (one too loose to lift it, 0 g on both, counts too).
         assert len(outcomes[o]) == 1 and len(states[o]) == 1, (o, figures)
         m = float(np.mean(held[EG2_4C2.name][o]))
         b = float(np.mean(held[EG2_4B1.name][o]))
-        assert m > 0 and abs(b - m) <= 0.05 * m, figures
+        assert abs(b - m) <= 0.05 * m or max(m, b) == 0.0, figures
 
 
 def test_fault_bit_drives_the_controller_into_fault(
@@ -303,18 +305,16 @@ def test_cli_against_agpt_emulate(tmp_path: Path) -> None:
         assert "EG2-4B1 framed, profile eg2-4b1" in banner, banner
         assert "--profile eg2-4b1" in line and f"--gripper-port {links / 'gripper'}" in line
         cfg = tmp_path / "ctrl.toml"
-        text = f"[controller]\nwatchdog_ms = {WATCHDOG_MS}\n"
-        from agpt.control.config import ControllerConfig
-
-        if "grip_mode" in {f.name for f in dataclasses.fields(ControllerConfig)}:
-            text += 'grip_mode = "opening"\n'
-        cfg.write_text(text)
+        cfg.write_text(f"[controller]\nwatchdog_ms = {WATCHDOG_MS}\n")
         out = tmp_path / "runs"
+        # The shipped controller (the grip law from the lift on): hold-only, the initial grasp's
+        # opening alone pressed the wine bottle with 1.1 N, at the rig's 1 N "squeezed" mark, and
+        # one unit wider (which tick sees the contact varies) left the rig waiting to lift.
         args = [
             *line.split()[1:],
             "--gripper-timeout-ms", "250", "--gripper-retries", "1", "--gripper-budget-ms", "600",
             "--max-force-n", "20",
-            "--duration", "5", "--no-adapt", "--config", str(cfg), "--out", str(out),
+            "--duration", "5", "--config", str(cfg), "--out", str(out),
         ]  # fmt: skip
         proc = subprocess.run(
             [sys.executable, "-m", "agpt.cli.controller", *args],

@@ -77,6 +77,9 @@ def make_rig() -> Iterator[Callable[..., Any]]:
 #: The gripper-state staleness limit for tests that are not about the link budget: other jobs on
 #: this 2-core box stall threads for 100-650 ms (the CI soak uses the same figure).
 SHARED_BOX_STALE_MS = 700.0
+#: The tactile watchdog for tests that are about neither stream's budget (the gripper link's
+#: budget, the same pour): a 340 ms stall under the full suite at load 5 faulted them.
+SHARED_BOX_WATCHDOG_MS = 1000.0
 
 
 def controller_config(**changes: Any) -> Any:
@@ -86,7 +89,8 @@ def controller_config(**changes: Any) -> Any:
     from agpt.control.config import ControllerConfig
 
     changes.setdefault("adapt", True)
-    return ControllerConfig(watchdog_ms=WATCHDOG_MS, **changes)
+    changes.setdefault("watchdog_ms", WATCHDOG_MS)
+    return ControllerConfig(**changes)
 
 
 class Run:
@@ -765,7 +769,7 @@ def test_gripper_silence_within_the_budget_is_ridden_through(
     run = Run(
         rig,
         engine,
-        controller_config(),
+        controller_config(watchdog_ms=SHARED_BOX_WATCHDOG_MS),  # the gripper's budget only
         until=until,
         inject=lambda: rig.gripper_faults.silence_next(silenced),
         inject_when=lifted_and_holding(rig),
@@ -813,7 +817,7 @@ def test_same_pour_on_the_hardware_and_the_simulator_path(
     from agpt.hardware.emulated.compare import LINK_STATUS_AGE_FRAMES, simulator_run
     from agpt.sim.disturbances import Pour
 
-    cfg = ControllerConfig(watchdog_ms=WATCHDOG_MS)
+    cfg = ControllerConfig(watchdog_ms=SHARED_BOX_WATCHDOG_MS)  # the same pour, not the budgets
     n_ticks = int(12.0 * cfg.rate_hz)
     sim_mass, aged_mass, hw_mass, report = [], [], [], []
     for seed in seeds:
