@@ -777,7 +777,9 @@ def test_gripper_silence_within_the_budget_is_ridden_through(
         driver=EG2Config(attempt_timeout_s=0.040, retries=2, call_budget_s=0.130),
     )
     s = run.summary
-    assert rig.gripper_faults.counts["silence"] == silenced
+    # Injected once the rig's arm is up and the controller holds (it ended first: say how).
+    assert run.inject_tick is not None, (s.format(), [e.name for e in rig.events])
+    assert rig.gripper_faults.counts["silence"] == silenced, s.format()
     gl = s.link["gripper"]
     assert gl["misses"] + gl["write_failures"] >= 1
     if faults:
