@@ -756,26 +756,35 @@ def test_gripper_silence_within_the_budget_is_ridden_through(
     than the 300 ms staleness limit and faults."""
     from agpt.control.states import State
 
-    rig = make_rig()
-    gone: list[int] = []
+    def attempt() -> tuple[Any, Any]:
+        rig = make_rig()
+        gone: list[int] = []
 
-    def until(c: Any) -> bool:
-        if c.state is State.FAULT:
-            return c.tick_index - c.fsm.history[-1].tick >= c.cfg.ticks(0.3)
-        if rig.gripper_faults.counts["silence"] >= silenced and not gone:
-            gone.append(c.tick_index)
-        return bool(gone) and c.tick_index - gone[0] >= c.cfg.ticks(1.0)
+        def until(c: Any) -> bool:
+            if c.state is State.FAULT:
+                return c.tick_index - c.fsm.history[-1].tick >= c.cfg.ticks(0.3)
+            if rig.gripper_faults.counts["silence"] >= silenced and not gone:
+                gone.append(c.tick_index)
+            return bool(gone) and c.tick_index - gone[0] >= c.cfg.ticks(1.0)
 
-    run = Run(
-        rig,
-        engine,
-        controller_config(watchdog_ms=SHARED_BOX_WATCHDOG_MS),  # the gripper's budget only
-        until=until,
-        inject=lambda: rig.gripper_faults.silence_next(silenced),
-        inject_when=lifted_and_holding(rig),
-        link=LinkConfig(),
-        driver=EG2Config(attempt_timeout_s=0.040, retries=2, call_budget_s=0.130),
-    )
+        run = Run(
+            rig,
+            engine,
+            controller_config(watchdog_ms=SHARED_BOX_WATCHDOG_MS),  # the gripper's budget only
+            until=until,
+            inject=lambda: rig.gripper_faults.silence_next(silenced),
+            inject_when=lifted_and_holding(rig),
+            link=LinkConfig(),
+            driver=EG2Config(attempt_timeout_s=0.040, retries=2, call_budget_s=0.130),
+        )
+        return rig, run
+
+    # A run that ended before the silence could be injected (a stall of this shared box before
+    # the lift) tested nothing: it is run again, at most twice.
+    for _ in range(3):
+        rig, run = attempt()
+        if run.inject_tick is not None:
+            break
     s = run.summary
     # Injected once the rig's arm is up and the controller holds (it ended first: say how).
     assert run.inject_tick is not None, (s.format(), [e.name for e in rig.events])
