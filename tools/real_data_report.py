@@ -131,6 +131,12 @@ def main() -> int:
     ap.add_argument("--folds", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-ablation", action="store_true", help="skip the ablation (faster)")
+    ap.add_argument(
+        "--partitions",
+        type=int,
+        default=3,
+        help="other random 5-fold object partitions to rerun the estimator and the forest on",
+    )
     args = ap.parse_args()
 
     from agpt.core import load_stability, native
@@ -197,6 +203,28 @@ def main() -> int:
             )
             print(f"ablation {label}: AUC {sm['auc']:.4f} ({e.seconds:.0f} s)", flush=True)
 
+    # The same comparison on other random partitions of the objects into folds: how much of
+    # the difference is the one partition.
+    partitions: list[dict[str, Any]] = []
+    objs = np.array(sorted(set(g.tolist())))
+    for seed in range(1, args.partitions + 1):
+        perm = np.random.default_rng(seed).permutation(objs)
+        fold_of = {o: i % args.folds for i, o in enumerate(perm)}
+        f = np.array([fold_of[o] for o in g])
+        pf = [(np.flatnonzero(f != i), np.flatnonzero(f == i)) for i in range(args.folds)]
+        pe = cross_validate("est", estimator_method(**settings), X, y, g, pf)
+        pr = cross_validate("rf", forest_method(args.seed), X, y, g, pf)
+        partitions.append(
+            {
+                "seed": seed,
+                "estimator": auc(y, pe.scores),
+                "forest": auc(y, pr.scores),
+                "estimator_mean_fold": float(np.mean(pe.fold_auc)),
+                "forest_mean_fold": float(np.mean(pr.fold_auc)),
+            }
+        )
+        print(f"partition {seed}: {partitions[-1]}", flush=True)
+
     t0 = time.perf_counter()
     shipped = StabilityEstimator(**settings).fit(X, y, groups=g)
     fit_s = time.perf_counter() - t0
@@ -230,6 +258,9 @@ def main() -> int:
         ),
     ]
     boot = bootstrap_auc_difference(y, g, evals[0].scores, evals[3].scores)
+    mean_diff = float(
+        np.mean([p["estimator"] - p["forest"] for p in partitions] + [boot["difference"]])
+    )
     met_forest = shipped_e["auc"] >= forest["auc"]
     met_095 = shipped_e["auc"] >= 0.95
     extra = [
@@ -246,6 +277,25 @@ def main() -> int:
         f"{100 * boot['p_below_zero']:.0f} % of them): on 41 objects the two cannot be told "
         "apart.",
         "",
+        *(
+            [
+                "On other random partitions of the 41 objects into 5 folds (seeds "
+                + ", ".join(str(p["seed"]) for p in partitions)
+                + "; same estimator, same forest): pooled "
+                + "; ".join(f"{p['estimator']:.4f} vs {p['forest']:.4f}" for p in partitions)
+                + " (mean of folds "
+                + "; ".join(
+                    f"{p['estimator_mean_fold']:.4f} vs {p['forest_mean_fold']:.4f}"
+                    for p in partitions
+                )
+                + "). Averaged over these partitions and the one above, the estimator is "
+                f"{mean_diff:+.4f}"
+                " from the forest (pooled).",
+                "",
+            ]
+            if partitions
+            else []
+        ),
         "Every figure is nested: each outer training fold runs the whole model selection "
         "(grouped inner cross-validation over its own objects, the stacking weights, the "
         "calibration and the threshold) and the held-out objects are scored once. The candidate "
@@ -350,6 +400,7 @@ def main() -> int:
             "blind_auc": blind_auc,
             "ablation": ablation,
             "vs_forest_bootstrap": boot,
+            "other_partitions": partitions,
             "out_of_fold_scores": {e.name: e.scores for e in evals},
         },
     )
