@@ -235,6 +235,43 @@ def gmm_full_parameters(gmm: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return w, mu, np.ascontiguousarray(full)
 
 
+def _stability_metadata(
+    d: int,
+    features: Sequence[str] | None,
+    threshold: float,
+    mode: str,
+    data_sha: str | None,
+    metrics: Mapping[str, Any] | None,
+    placeholder: bool,
+    extra: Mapping[str, str] | None,
+    version: int,
+) -> dict[str, str]:
+    """The metadata every stability file carries (one mixture or an ensemble): checks the
+    threshold and the feature names against the input dimension ``d``."""
+    if not np.isfinite(threshold):
+        raise ValueError(f"threshold {threshold} is not finite")
+    if features is None:
+        features = (
+            STABILITY_FEATURES if d == len(STABILITY_FEATURES) else [f"x{i}" for i in range(d)]
+        )
+    if len(features) != d:
+        raise ValueError(f"{len(features)} feature names for d={d}")
+    return _base_metadata(
+        "stability",
+        features,
+        ("score",),
+        data_sha=data_sha,
+        metrics=metrics,
+        placeholder=placeholder,
+        extra={
+            "agpt.stability.mode": mode,
+            "agpt.threshold": repr(float(threshold)),
+            **(extra or {}),
+        },
+        version=version,
+    )
+
+
 def export_stability(
     stable_gmm: Any,
     path: str | Path,
@@ -315,27 +352,8 @@ def export_stability(
             {"unstable.weights": uw, "unstable.means": umu, "unstable.precisions_cholesky": upc}
         )
         mode = "ratio"
-    if not np.isfinite(threshold):
-        raise ValueError(f"threshold {threshold} is not finite")
-    if features is None:
-        features = (
-            STABILITY_FEATURES if d == len(STABILITY_FEATURES) else [f"x{i}" for i in range(d)]
-        )
-    if len(features) != d:
-        raise ValueError(f"{len(features)} feature names for d={d}")
-    meta = _base_metadata(
-        "stability",
-        features,
-        ("score",),
-        data_sha=data_sha,
-        metrics=metrics,
-        placeholder=placeholder,
-        extra={
-            "agpt.stability.mode": mode,
-            "agpt.threshold": repr(float(threshold)),
-            **(extra or {}),
-        },
-        version=version,
+    meta = _stability_metadata(
+        d, features, threshold, mode, data_sha, metrics, placeholder, extra, version
     )
     if "input.quantile_x" in tensors:
         meta["agpt.normalisation"] = (
@@ -462,27 +480,8 @@ def export_stability_ensemble(
     tensors["ensemble.weights"] = np.asarray(weights, dtype=np.float64)
     tensors["ensemble.stage"] = np.asarray(stage_index, dtype=np.float64)
     tensors["ensemble.bias"] = np.asarray([float(bias)], dtype=np.float64)
-    if not np.isfinite(threshold):
-        raise ValueError(f"threshold {threshold} is not finite")
-    if features is None:
-        features = (
-            STABILITY_FEATURES if d == len(STABILITY_FEATURES) else [f"x{i}" for i in range(d)]
-        )
-    if len(features) != d:
-        raise ValueError(f"{len(features)} feature names for d={d}")
-    meta = _base_metadata(
-        "stability",
-        features,
-        ("score",),
-        data_sha=data_sha,
-        metrics=metrics,
-        placeholder=False,
-        extra={
-            "agpt.stability.mode": mode,
-            "agpt.threshold": repr(float(threshold)),
-            **(extra or {}),
-        },
-        version=ENSEMBLE_FORMAT_VERSION,
+    meta = _stability_metadata(
+        d, features, threshold, mode, data_sha, metrics, False, extra, ENSEMBLE_FORMAT_VERSION
     )
     meta["agpt.normalisation"] = (
         "per stage j: x <- log1p(max(x, 0) / stage{j}.input.log1p_scale) where > 0; x <- knot "
