@@ -20,7 +20,6 @@ gripper keeps its opening and adaptation stops.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -33,6 +32,7 @@ from agpt.control.fsm import GraspMachine, TransitionRecord
 from agpt.control.grip import GripLaw
 from agpt.control.runlog import TIMING_STAGES, TickLog
 from agpt.control.safety import CLAMP_FLOOR, CLAMP_FORCE, SafetyLayer
+from agpt.control.slip import SkinSlip
 from agpt.control.states import STATE_CODES, State
 from agpt.core import ModelError, TickEngine
 from agpt.data.schema import CRUSH_AT_DROP_S
@@ -141,12 +141,7 @@ class Controller:
         self.grip = GripLaw(self.cfg, float(getattr(gripper, "max_force_n", 20.0)))
         # Without adaptation the hold keeps the initial grasp's opening (the paper's "without").
         self._force_mode = self.cfg.grip_mode == "force" and self.cfg.adapt
-        self._vib_force_n = 0.0  # the grip set-point the slip-vibration blanking last saw
-        self._vib_blank = 0
-        self._own_stat = 0.0  # the slip statistic the grip's own last step could explain
-        self._reanchor = -1  # still ticks left before the load reference is re-anchored
-        self._shift_at_slip = 0.0  # the load shift just before the slip
-        self._slip_continuing = False  # this tick's slip is the last one still going on
+        self.slip = SkinSlip(self.cfg, N_TAXELS)  # the skin's slip statistic (force mode)
         # A policy trained on the expert's grip decisions (label.dforce_n) steers the level in
         # ADAPT; one trained on the paper's dtheta only drives the "opening" law.
         self._policy_force = (engine.policy.outputs or []) == ["dforce_n"]
@@ -175,14 +170,6 @@ class Controller:
         self._pose = np.zeros(7)
         self._last_pose = Pose(t_s=0.0)  # stands in when the arm cannot be read (a fault)
         self._abs_ds = np.zeros(N_TAXELS)
-        # Slip statistic buffers, and the readout's frame-to-frame variance (counts^2): a
-        # default of 2 x (4 counts)^2 until the calibration frames measure it.
-        self._slip_num = np.zeros(N_TAXELS)
-        self._slip_den = np.zeros(N_TAXELS)
-        self._slip_var0 = 32.0
-        self.slip_stat = 0.0  # this tick's slip statistic (about 1 while still)
-        self._slip_event = False  # a slip the skin showed this tick (force mode)
-        self._slip_latch = 0  # ... keeps the tick unstable until the debounce has seen it
         self._slip_step_tick = -(10**9)  # the tick of the grip's last step on such a slip
         # Per-pad views of the calibrated taxels, made once (slicing per tick makes objects).
         self._pad0 = self.features.taxels[: N_TAXELS // 2]
@@ -310,7 +297,16 @@ class Controller:
         if self._force_mode and fsm.state in _HOLDING:
             # A margin just under the threshold is no call to squeeze harder: the estimator
             # calls grasps firmer than any demonstration slightly unstable too.
-            margin = self._slip_vibration(margin + cfg.margin_deadband)
+            margin += cfg.margin_deadband
+            if self.slip.update(
+                self.features.taxels, self.features.delta_taxels, self.grip.force_n, i.load_shift_mm
+            ):
+                margin = min(margin, -1.0)  # a slip, whatever the estimator says
+            if self.slip.reanchor:
+                # The object slid in the fingers: the pads' pressure centroids sit somewhere
+                # else on it now, and their offset is no load. The load estimate carries on
+                # from its value before the slip.
+                self._centroid_ref_mm = self._centroid_mm - self.slip.shift_at_slip
         i.margin = margin
         if margin < 0.0:
             i.unstable_run += 1
@@ -401,6 +397,11 @@ class Controller:
         self.tick_index += 1
         be.advance(cfg.period_s)
 
+    @property
+    def slip_stat(self) -> float:
+        """This tick's slip statistic from the skin (about 1 while still; force mode)."""
+        return self.slip.stat
+
     # -- the two decisions a baseline controller may replace (real-time) ----------------------
     def stability_margin(self) -> float:
         """Real-time. > 0 stable, < 0 unstable; he-AGPT: the GMM score minus its threshold."""
@@ -419,53 +420,6 @@ class Controller:
             return sp.opening
         return target
 
-    def _slip_vibration(self, margin: float) -> float:
-        """Real-time. Gross slip shakes the skin (stick-slip above the frame rate shows as
-        frame-to-frame taxel changes far above a still grasp's): the mean over taxels of
-        dS^2 / (readout variance + (slip_rel_noise x S)^2) is about 1 while still, and a tick
-        above ``slip_stat`` is a slip, whatever the estimator says. Not within ``slip_blank_s``
-        of the grip's own step (a firmer press changes the taxels too). A slip keeps the margin
-        negative for ``unstable_ticks`` ticks, so that the state machine's debounce sees it."""
-        cfg, grip = self.cfg, self.grip
-        self._slip_event = False
-        num, den = self._slip_num, self._slip_den
-        np.multiply(self.features.taxels, cfg.slip_rel_noise, out=den)
-        np.square(den, out=den)
-        den += self._slip_var0
-        np.square(self.features.delta_taxels, out=num)
-        np.divide(num, den, out=num)
-        self.slip_stat = float(num.mean())
-        step = abs(grip.force_n - self._vib_force_n) / max(self._vib_force_n, 0.1)
-        if step > 0.05:
-            # The grip's own step changes a loaded taxel by about that fraction: within the
-            # blank only a statistic well above what that alone gives is a slip.
-            self._vib_force_n = grip.force_n
-            self._vib_blank = cfg.ticks(cfg.slip_blank_s)
-            self._own_stat = 4.0 * (step / max(cfg.slip_rel_noise, 1e-6)) ** 2
-        bar = cfg.slip_stat
-        if self._vib_blank > 0:
-            self._vib_blank -= 1
-            bar = max(bar, self._own_stat)
-        if self.slip_stat > bar:
-            self._slip_event = True
-            self._slip_latch = cfg.unstable_ticks
-            self._slip_continuing = self._reanchor > 0
-            if not self._slip_continuing:
-                self._shift_at_slip = self.fsm.inputs.load_shift_mm
-            self._reanchor = cfg.ticks(cfg.slip_blank_s)
-        elif self._reanchor > 0 and self.slip_stat < cfg.slip_stat:
-            self._reanchor -= 1
-            if self._reanchor == 0:
-                # The object slid in the fingers: the pads' pressure centroids sit somewhere
-                # else on it now, and their offset is no load. The load estimate carries on
-                # from its value before the slip.
-                self._centroid_ref_mm = self._centroid_mm - self._shift_at_slip
-                self._reanchor = -1
-        if self._slip_latch > 0:
-            self._slip_latch -= 1
-            return min(margin, -1.0)
-        return margin
-
     def _grip_update(self, before: State, margin: float) -> None:
         """Real-time. Feed the grip law from contact to release; start it at the first hold,
         tell it of slips (entering ADAPT, or a new unstable run while adapting)."""
@@ -481,19 +435,11 @@ class Controller:
         if st is State.ADAPT and before is not State.ADAPT:
             grip.enter_adapt()
         carrying = st is State.LIFT or st in _CARRYING
-        if self._slip_event and carrying:
+        slip = self.slip
+        if slip.event and carrying:
             # The skin showed the slip: step at once, without waiting for the debounce (the
             # catch-up people make comes about 70 ms after a slip; Johansson & Westling 1984).
-            # How hard it shakes counts only once the slip has gone on through the grip's
-            # first step: a single violent tick is also what a contact's jolt looks like.
-            cfg = self.cfg
-            severity = 1.0
-            if self._slip_continuing:
-                severity = min(
-                    max(math.sqrt(self.slip_stat / cfg.slip_stat_severe), 1.0),
-                    cfg.slip_severity_max,
-                )
-            grip.slip(self._grip_force_n, i.load_shift_mm, i.t_s, severity, self._slip_continuing)
+            grip.slip(self._grip_force_n, i.load_shift_mm, i.t_s, slip.severity(), slip.continuing)
             self._slip_step_tick = self.tick_index
         elif (
             (st is State.ADAPT and before is not State.ADAPT)
@@ -512,7 +458,7 @@ class Controller:
                 self._grip_force_n,
                 i.load_shift_mm,
                 relax=relax,
-                still=self.slip_stat < self.cfg.slip_stat,
+                still=self.slip.stat < self.cfg.slip_stat,
             )
         if st is State.INITIAL_GRASP and grip.knee_found:
             # Position control to the generator's opening: the knee caps its force limit.
@@ -556,10 +502,7 @@ class Controller:
                 self.fsm.inputs.fault_reason = f"tactile calibration failed: {exc}"
                 return
             self.features.set_calibration(cal)
-            # Frame-to-frame variance of an unloaded taxel: twice its variance (median over
-            # the taxels, in calibrated units), never below one count squared.
-            var = 2.0 * (cal.noise_counts * cal.gain) ** 2
-            self._slip_var0 = max(float(np.median(var)), 1.0)
+            self.slip.calibrate(cal)
 
     def _record(
         self, frame: Any, gs: Any, pose: Pose, cmd: Any, sent: int, t: tuple[int, ...]
