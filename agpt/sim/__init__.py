@@ -15,6 +15,7 @@ Quick use::
 Heavy imports (mujoco) happen on first use of this package, never on ``import agpt``.
 """
 
+from agpt.sim.arm import SimArm
 from agpt.sim.catalog import (
     ObjectSpec,
     cylinder_spec,
@@ -28,8 +29,10 @@ from agpt.sim.gripper import GripperConfig, GripperFault, SimGripper
 from agpt.sim.model import PhysicsConfig
 from agpt.sim.scenario import Scenario, ScenarioDriver, load_scenario, make_world, parse_scenario
 from agpt.sim.skin import SkinConfig, SkinModel, pressure_centroid_mm
+from agpt.sim.tactile import SimTactile, TactileConfig
+from agpt.sim.truth import SimTruth, TruthConfig
 from agpt.sim.validation import CatalogError, ScenarioError, SimConfigError
-from agpt.sim.world import SimArm, SimTactile, SimTruth, SimWorld, TactileConfig, TruthConfig
+from agpt.sim.world import SimWorld
 
 __all__ = [
     "CatalogError",

@@ -26,7 +26,6 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -38,9 +37,7 @@ from agpt.hardware.base import (
     GripperStatus,
 )
 from agpt.hardware.errors import DeviceFault, HardwareError
-
-if TYPE_CHECKING:
-    from agpt.sim.world import SimWorld
+from agpt.sim.host import SimHost
 
 
 class GripperFault(enum.IntFlag):
@@ -71,7 +68,7 @@ class GripperConfig:
 class SimGripper(Gripper):
     """Two position-servoed fingers with speed and force limits, lock-stepped with the world."""
 
-    def __init__(self, world: SimWorld, config: GripperConfig) -> None:
+    def __init__(self, world: SimHost, config: GripperConfig) -> None:
         self.config = config
         self.max_force_n = config.max_force_n
         self.stroke_mm = config.stroke_mm

@@ -5,29 +5,35 @@ A controller sees only the three device interfaces (``world.gripper``, ``world.t
 :meth:`SimWorld.step_until`. Simulator truth (true mass, slip, contact, drop, load) comes from
 :meth:`SimWorld.truth` and is for logging and evaluation only (``sim.`` columns), never a policy
 input. See docs/simulator.md for the full API and the timing model.
+
+The world owns the stepping, the contact reading and the truth bookkeeping; the devices live in
+their own modules (:mod:`agpt.sim.gripper`, :mod:`agpt.sim.arm`, :mod:`agpt.sim.tactile`) and see
+the world only as a :class:`agpt.sim.host.SimHost`.
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 import numpy.typing as npt
 
-from agpt.hardware.base import N_FINGERS, ArmPose, Pose, TactileFrame, TactileSensor
-from agpt.hardware.errors import HardwareError
+from agpt.hardware.base import N_FINGERS, Pose, TactileFrame
+from agpt.sim.arm import SimArm
 from agpt.sim.catalog import ObjectSpec
+from agpt.sim.contacts import empty_contact_map, map_contacts
 from agpt.sim.disturbances import Disturbance, DisturbanceSet
 from agpt.sim.gripper import GripperConfig, SimGripper
 from agpt.sim.model import PhysicsConfig, WallCurve, build_mjcf
 from agpt.sim.skin import N_PAD_TAXELS, SkinConfig, SkinModel
+from agpt.sim.tactile import SimTactile, TactileConfig
+from agpt.sim.truth import SimTruth, TruthConfig, TruthState
+
+__all__ = ["SimArm", "SimTactile", "SimTruth", "SimWorld", "TactileConfig", "TruthConfig"]
 
 F64 = npt.NDArray[np.float64]
-_XYZ = np.arange(3)
 _UV_SIGN = np.array([1.0, -1.0])  # gripper (y, z) -> pad (u, v)
 _INSTABILITY_WARNINGS = tuple(
     int(w)
@@ -37,245 +43,6 @@ _INSTABILITY_WARNINGS = tuple(
         mujoco.mjtWarning.mjWARN_BADQACC,
     )
 )
-
-
-@dataclass(frozen=True, slots=True)
-class TactileConfig:
-    rate_hz: float = 160.0
-    # A 76-byte frame at 230400 baud 8N1 takes 3.3 ms on the wire.
-    transport_latency_s: float = 0.0033
-    buffer_frames: int = 4096
-
-
-@dataclass(frozen=True, slots=True)
-class TruthConfig:
-    contact_threshold_n: float = 0.05  # pad "in contact" above this total normal force
-    grasp_settle_frames: int = 10  # both pads in contact this long = grasp established
-    contact_lost_frames: int = 3  # no contact this long (off the table) = dropped
-    drop_slip_mm: float = 15.0  # or the object slid this far out of the fingers
-
-
-@dataclass(frozen=True, slots=True)
-class SimTruth:
-    """Simulator-only truth at one instant (log as ``sim.*`` columns, never a policy input)."""
-
-    t_s: float
-    mass_g: float  # true total mass (object + water)
-    water_g: float
-    slip_mm: float  # tangential displacement of the object relative to the fingers
-    slip_velocity_mm_s: float
-    slip_rotation_deg: float
-    pad_contact: tuple[bool, bool]
-    normal_force_n: tuple[float, float]  # per pad, from the contacts
-    tangential_force_n: tuple[float, float]  # per pad, magnitude
-    load_force_n: float  # magnitude of the total tangential force carried by the pads
-    external_force_n: tuple[float, float, float]  # applied disturbance force (world)
-    grasped: bool  # a grasp was established and is holding
-    contact_lost: bool  # grasp was established, now neither pad touches the object
-    on_table: bool
-    dropped: bool  # latched
-    drop_t_s: float | None
-    crushed: bool  # latched: the wall was squeezed past its limit load (crush_force_n)
-    object_pos_m: tuple[float, float, float]
-    #: Latched: when MuJoCo found NaN/huge accelerations or velocities and reset its state (the
-    #: frame after it, at most 6.25 ms late); nothing after it is physics
-    #: (seen after drops: a falling object wedged by the fingers). None: never.
-    unstable_t_s: float | None = None
-
-    @property
-    def unstable(self) -> bool:
-        # A property, not a 20th field: on CPython 3.11 a 20-field frozen dataclass made every
-        # truth() call keep about 200 B until the next full GC (the tick-memory test caught it).
-        return self.unstable_t_s is not None
-
-    def as_columns(self) -> dict[str, float]:
-        """Flat ``sim.``-prefixed columns for a run log."""
-        return {
-            "sim.mass_g": self.mass_g,
-            "sim.water_g": self.water_g,
-            "sim.slip_mm": self.slip_mm,
-            "sim.slip_velocity_mm_s": self.slip_velocity_mm_s,
-            "sim.slip_rotation_deg": self.slip_rotation_deg,
-            "sim.normal_force_n.0": self.normal_force_n[0],
-            "sim.normal_force_n.1": self.normal_force_n[1],
-            "sim.load_force_n": self.load_force_n,
-            "sim.contact": float(self.pad_contact[0] and self.pad_contact[1]),
-            "sim.contact_lost": float(self.contact_lost),
-            # The object touches the table: with a pad still on it, "held" is not "carried".
-            "sim.on_table": float(self.on_table),
-            "sim.dropped": float(self.dropped),
-            "sim.crushed": float(self.crushed),
-            "sim.unstable": float(self.unstable),
-        }
-
-
-class SimTactile(TactileSensor):
-    """The two pads' board stream: frames at 160 Hz, delivered after the wire latency."""
-
-    def __init__(self, world: SimWorld, config: TactileConfig) -> None:
-        self.rate_hz = config.rate_hz
-        self.config = config
-        self._w = world
-        self._frames: deque[TactileFrame] = deque(maxlen=config.buffer_frames)
-        self._drained = 0  # frames already handed out by drain()
-        self._pushed = 0
-        self._connected = False
-
-    def connect(self) -> None:
-        self._connected = True
-
-    def disconnect(self) -> None:
-        self._connected = False
-
-    def _push(self, frame: TactileFrame) -> None:
-        if self._connected:
-            self._frames.append(frame)
-            self._pushed += 1
-
-    def _available(self) -> int:
-        """Frames (counted from the start) whose receive time has passed."""
-        now = self._w.t_s + 1e-12
-        n = self._pushed
-        for f in reversed(self._frames):
-            if f.t_s <= now:
-                break
-            n -= 1
-        return n
-
-    def latest(self) -> TactileFrame | None:
-        if not self._connected:
-            raise HardwareError("SimTactile is not connected: call connect() first")
-        n = self._available()
-        if n == 0:
-            return None
-        return self._frames[len(self._frames) - (self._pushed - n) - 1]
-
-    def drain(self) -> list[TactileFrame]:
-        if not self._connected:
-            raise HardwareError("SimTactile is not connected: call connect() first")
-        n = self._available()
-        first = max(self._drained, self._pushed - len(self._frames))
-        base = self._pushed - len(self._frames)
-        out = [self._frames[i - base] for i in range(first, n)]
-        self._drained = n
-        return out
-
-
-def _slerp(q0: F64, q1: F64, s: float) -> F64:
-    """Spherical interpolation of unit quaternions (w, x, y, z), shortest arc."""
-    dot = float(q0 @ q1)
-    if dot < 0.0:
-        q1, dot = -q1, -dot
-    if dot > 0.9995:
-        q = q0 + s * (q1 - q0)
-    else:
-        theta = math.acos(dot)
-        q = (math.sin((1.0 - s) * theta) * q0 + math.sin(s * theta) * q1) / math.sin(theta)
-    return np.asarray(q / np.linalg.norm(q), dtype=np.float64)
-
-
-class SimArm(ArmPose):
-    """The arm: a mocap target, moved along straight lines at a given speed (orientation slerp)."""
-
-    def __init__(self, world: SimWorld) -> None:
-        self._w = world
-        m = world.model
-        self._body = m.body("gripper").id
-        self._mocap = int(m.body_mocapid[m.body("arm_target").id])
-        self._start_pos = world.data.mocap_pos[self._mocap].copy()
-        self._end_pos = self._start_pos.copy()
-        self._start_quat = world.data.mocap_quat[self._mocap].copy()
-        self._end_quat = self._start_quat.copy()
-        self._t0 = 0.0
-        self._t1 = 0.0
-        self._delta = np.zeros(3)  # end - start
-        self._quat_const: F64 | None = self._end_quat  # the slerp when it does not depend on s
-        self._gen = 0  # counts move_to() calls (the world caches the static target per move)
-
-    def read_pose(self) -> Pose:
-        d = self._w.data
-        return Pose(
-            t_s=self._w.t_s,
-            position_m=d.xpos[self._body].copy(),
-            quat_wxyz=d.xquat[self._body].copy(),
-        )
-
-    def move_to(self, target: Pose, speed_m_s: float) -> None:
-        if speed_m_s <= 0.0:
-            raise ValueError(f"speed_m_s={speed_m_s} must be > 0")
-        t = self._w.t_s
-        self._start_pos, self._start_quat = self.nominal(t)
-        self._end_pos = np.asarray(target.position_m, dtype=np.float64).copy()
-        q = np.asarray(target.quat_wxyz, dtype=np.float64)
-        self._end_quat = q / np.linalg.norm(q)
-        dist = float(np.linalg.norm(self._end_pos - self._start_pos))
-        self._t0 = t
-        self._t1 = t + max(dist / speed_m_s, 1e-9)
-        self._delta = self._end_pos - self._start_pos
-        q0, q1 = self._start_quat, self._end_quat
-        # Same start and end orientation: _slerp takes its lerp branch and returns
-        # (q0 + s * 0) / |q0| for every s, so compute it once.
-        same = bool(np.array_equal(q0, q1)) and float(q0 @ q0) > 0.9995
-        self._quat_const = _slerp(q0, q1, 0.0) if same else None
-        self._gen += 1
-
-    def is_moving(self) -> bool:
-        return self._w.t_s < self._t1
-
-    def nominal(self, t_s: float) -> tuple[F64, F64]:
-        """The commanded (shake-free) target pose at ``t_s``."""
-        pos, quat = self._target(t_s)
-        return pos.copy(), quat.copy()
-
-    def _target(self, t_s: float) -> tuple[F64, F64]:
-        """:meth:`nominal` without the copies: the arrays may be internal, read them only."""
-        if t_s >= self._t1:
-            return self._end_pos, self._end_quat
-        s = (t_s - self._t0) / (self._t1 - self._t0)
-        s = s * s * (3.0 - 2.0 * s)  # smoothstep: no infinite acceleration at the ends
-        pos = self._start_pos + s * self._delta
-        if self._quat_const is not None:
-            return pos, self._quat_const
-        return pos, _slerp(self._start_quat, self._end_quat, s)
-
-
-@dataclass(frozen=True, slots=True)
-class _ContactMap:
-    """Which contacts of one contact list are pad taxels on the object, as index arrays."""
-
-    on_table: bool  # an active object-table contact
-    idx: npt.NDArray[np.intp]  # contacts: taxel on the object, active
-    rows: npt.NDArray[np.intp]  # (k, 3) their efc rows (elliptic cones: contact-frame force)
-    taxel: npt.NDArray[np.intp]  # 0..31
-    sign: F64  # (k, 1): +1 when the object is geom1 (the contact force is the object's on the pad)
-    pad_xyz: npt.NDArray[np.intp]  # (k * 3,) bins pad * 3 + axis, for the per-pad sums
-    # The usual case: the taxel contacts are consecutive, and so are their efc rows. Then the
-    # force and frame arrays are read through slices (views) instead of gathers.
-    contacts: slice | None = None
-    efc_rows: slice | None = None
-
-
-@dataclass(slots=True)
-class _TruthState:
-    was_grasped: bool = False
-    settle: int = 0
-    lost: int = 0
-    ref_pos: F64 | None = None
-    ref_mat: F64 | None = None
-    prev_rel: F64 | None = None
-    slip_mm: float = 0.0
-    slip_v: float = 0.0
-    slip_rot_deg: float = 0.0
-    dropped: bool = False
-    drop_t_s: float | None = None
-    crushed: bool = False
-    lost_off_table: bool = False  # the present loss of contact began off the table
-    lifted: bool = False  # the grasped object has been off the table
-    on_table: bool = True
-    unstable_t_s: float | None = None
-    normal: F64 = field(default_factory=lambda: np.zeros(2))
-    tangential: F64 = field(default_factory=lambda: np.zeros((2, 2)))
-    tangential_world: F64 = field(default_factory=lambda: np.zeros((2, 3)))
 
 
 class SimWorld:
@@ -340,14 +107,7 @@ class SimWorld:
         # The contact list is mapped to taxels once per change of the list (geoms, efc rows),
         # not once per frame: during a hold it stays the same for seconds.
         self._contact_key = b""
-        self._contact_map = _ContactMap(
-            False,
-            np.zeros(0, np.intp),
-            np.zeros((0, 3), np.intp),
-            np.zeros(0, np.intp),
-            np.zeros((0, 1)),
-            np.zeros(0, np.intp),
-        )
+        self._contact_map = empty_contact_map()
         self._mass0_kg = float(m.body_mass[self._obj_body])
         self._inertia0 = m.body_inertia[self._obj_body].copy()
         self._body_mass = m.body_mass  # views into mjModel (its buffers never move)
@@ -372,7 +132,7 @@ class SimWorld:
         self._obj_rot = self._obj_xmat.reshape(3, 3)
         self._taxel_normal = np.zeros((N_FINGERS, N_PAD_TAXELS))
         self._taxel_normal_flat = self._taxel_normal.reshape(-1)
-        self._truth = _TruthState()
+        self._truth = TruthState()
         self._tangential_world_flat = self._truth.tangential_world.reshape(-1)
         self.skin = SkinModel(self.skin_config, seed)
         self.gripper = SimGripper(self, self.gripper_config)
@@ -454,7 +214,7 @@ class SimWorld:
             t = self._k * dt  # = self.t_s
             gripper.service(t)
             self._update_inputs(t)
-            if t < arm._t1 or dist.needs_fine_steps(t):
+            if t < arm.move_end_s or dist.needs_fine_steps(t):
                 n = 1  # the arm target or a disturbance changes every step
             else:
                 n = min(k_end, next_frame) - self._k
@@ -480,16 +240,17 @@ class SimWorld:
     def _update_inputs(self, t: float) -> None:
         arm, dist = self.arm, self._dist
         shake = dist.shake_active(t)
-        if shake or t < arm._t1:
-            pos, quat = arm._target(t)
+        if shake or t < arm.move_end_s:
+            pos, quat = arm.target_at(t)
             np.add(pos, dist.arm_offset_m(t), out=self._mocap_pos)
             self._mocap_quat[:] = quat
             self._mocap_static_gen = -1
-        elif self._mocap_static_gen != arm._gen:
+        elif self._mocap_static_gen != arm.move_count:
             # At rest: the target is constant until the next move (or shake), write it once.
-            np.add(arm._end_pos, 0.0, out=self._mocap_pos)  # + the zero shake offset
-            self._mocap_quat[:] = arm._end_quat
-            self._mocap_static_gen = arm._gen
+            pos, quat = arm.target_at(t)  # the move's end pose
+            np.add(pos, 0.0, out=self._mocap_pos)  # + the zero shake offset
+            self._mocap_quat[:] = quat
+            self._mocap_static_gen = arm.move_count
         if dist.wrench_active(t):
             dist.wrench(t, self.dt_s, self._obj_xmat, self._force, self._torque)
             self._xfrc[:] = self._wrench
@@ -505,50 +266,6 @@ class SimWorld:
         rel: F64 = rg_t @ (self._obj_pos - self._grip_pos)
         rmat: F64 = rg_t @ self._obj_rot
         return rel, rmat
-
-    def _map_contacts(self, geom: npt.NDArray[np.int32], adr: npt.NDArray[np.int32]) -> _ContactMap:
-        """Index arrays for the active taxel-object contacts of the present contact list."""
-        obj, table = self._obj_geom, self._table_geom
-        taxel_of = self._taxel_of_geom_list
-        on_table = False
-        idx: list[int] = []
-        taxel: list[int] = []
-        sign: list[float] = []
-        for i, ((g1, g2), a) in enumerate(zip(geom.tolist(), adr.tolist(), strict=True)):
-            if a < 0:
-                continue  # not a constraint (excluded, or outside the margin)
-            if g1 == obj:
-                other, s = g2, 1.0
-            elif g2 == obj:
-                other, s = g1, -1.0
-            else:
-                continue
-            if other == table:
-                on_table = True
-            t = taxel_of[other]
-            if t >= 0:
-                idx.append(i)
-                taxel.append(t)
-                sign.append(s)
-        ix = np.array(idx, dtype=np.intp)
-        tx = np.array(taxel, dtype=np.intp)
-        rows = adr[ix].astype(np.intp)[:, None] + _XYZ
-        contacts = efc_rows = None
-        k = len(idx)
-        if k and idx == list(range(idx[0], idx[0] + k)):
-            r0 = int(rows[0, 0])
-            if np.array_equal(rows.reshape(-1), np.arange(r0, r0 + 3 * k)):
-                contacts, efc_rows = slice(idx[0], idx[0] + k), slice(r0, r0 + 3 * k)
-        return _ContactMap(
-            on_table=on_table,
-            idx=ix,
-            rows=rows,
-            taxel=tx,
-            sign=np.array(sign)[:, None],
-            pad_xyz=((tx // N_PAD_TAXELS)[:, None] * 3 + _XYZ).reshape(-1),
-            contacts=contacts,
-            efc_rows=efc_rows,
-        )
 
     def _read_contacts(self) -> None:
         """Per-taxel normal force and per-pad tangential force (gripper frame) from contacts."""
@@ -567,7 +284,9 @@ class SimWorld:
         adr = con.efc_address
         key = geom.tobytes() + adr.tobytes()
         if key != self._contact_key:
-            self._contact_map = self._map_contacts(geom, adr)
+            self._contact_map = map_contacts(
+                geom, adr, self._obj_geom, self._table_geom, self._taxel_of_geom_list
+            )
             self._contact_key = key
         cm = self._contact_map
         tr.on_table = cm.on_table
@@ -614,7 +333,7 @@ class SimWorld:
             counts=counts,
             t_s=t_sample + self.tactile_config.transport_latency_s,
         )
-        self.tactile._push(frame)
+        self.tactile.deliver(frame)
         self.gripper.on_tick(self.frame_dt_s)
         for cb in self.on_frame:
             cb(self)
