@@ -142,7 +142,7 @@ class Soak:
         from agpt.control.backend import make_hw_backend
         from agpt.control.loop import Controller
         from agpt.control.states import State
-        from agpt.hardware.emulated.sim_rig import RigConfig, SimRig
+        from agpt.rigs.sim_rig import RigConfig, SimRig
 
         args = self.args
         ep = Episode(

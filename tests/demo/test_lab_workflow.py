@@ -95,7 +95,7 @@ class Terminal:
 def demonstrate(kind: str, obj: str, out: Path, tmp: Path) -> dict[str, Any]:
     """One demonstration of ``kind`` ("pull": grasp, hold, pull with corrections; "drop": a
     light grasp that slips out on the lift) on a fresh rig; returns what the test checks."""
-    from agpt.hardware.emulated.sim_rig import RigConfig, SimRig
+    from agpt.rigs.sim_rig import RigConfig, SimRig
 
     rig = SimRig(
         RigConfig(
@@ -278,7 +278,7 @@ def test_build_gives_the_expected_labels(lab: dict[str, Any], built: dict[str, A
 def test_train_and_run_the_lab_models_on_hardware(
     lab: dict[str, Any], built: dict[str, Any]
 ) -> None:
-    from agpt.hardware.emulated.sim_rig import RigConfig, SimRig
+    from agpt.rigs.sim_rig import RigConfig, SimRig
 
     tmp = lab["tmp"]
     models = tmp / "models"

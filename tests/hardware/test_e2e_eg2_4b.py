@@ -58,7 +58,7 @@ def engine() -> Any:
 @pytest.fixture
 def make_rig() -> Iterator[Callable[..., Any]]:
     pytest.importorskip("mujoco")
-    from agpt.hardware.emulated.sim_rig import RigConfig, SimRig
+    from agpt.rigs.sim_rig import RigConfig, SimRig
 
     rigs: list[SimRig] = []
 
@@ -274,7 +274,7 @@ def _emulate(args: list[str], tmp_path: Path) -> tuple[subprocess.Popen[str], st
     """agpt-emulate as a process; returns it, the controller command line it printed and the
     banner before it."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "agpt.hardware.emulated", *args],
+        [sys.executable, "-m", "agpt.rigs.sim_rig", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,

@@ -56,7 +56,7 @@ def engine() -> Any:
 def make_rig() -> Iterator[Callable[..., Any]]:
     """Factory for started rigs; every rig is closed (threads joined, ptys closed) afterwards."""
     pytest.importorskip("mujoco")
-    from agpt.hardware.emulated.sim_rig import RigConfig, SimRig
+    from agpt.rigs.sim_rig import RigConfig, SimRig
 
     rigs: list[SimRig] = []
 
@@ -602,7 +602,7 @@ def test_emulate_main_prints_ports_and_stops(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     pytest.importorskip("mujoco")
-    from agpt.hardware.emulated.sim_rig import main
+    from agpt.rigs.sim_rig import main
 
     links = tmp_path / "links"
     rc = main(["--duration", "0.6", "--status-every", "0.2", "--links", str(links)])
@@ -825,7 +825,7 @@ def test_same_pour_on_the_hardware_and_the_simulator_path(
     up to 15 % with it (docs/hardware.md §7; the figures against both are printed, -s)."""
     from agpt.control.config import ControllerConfig
     from agpt.control.episode import SimEpisode
-    from agpt.hardware.emulated.compare import LINK_STATUS_AGE_FRAMES, simulator_run
+    from agpt.rigs.compare import LINK_STATUS_AGE_FRAMES, simulator_run
     from agpt.sim.disturbances import Pour
 
     cfg = ControllerConfig(watchdog_ms=SHARED_BOX_WATCHDOG_MS)  # the same pour, not the budgets

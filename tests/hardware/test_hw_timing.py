@@ -141,7 +141,7 @@ def test_the_rig_streams_the_physics_frames_and_serves_the_present() -> None:
     """Each physics frame reaches the host once, stamped with its sample time; a device read sees
     the physics of the moment it comes, not of the last frame boundary."""
     pytest.importorskip("mujoco")
-    from agpt.hardware.emulated.sim_rig import SimRig
+    from agpt.rigs.sim_rig import SimRig
 
     with SimRig() as rig:
         with SerialTactileSensor(rig.tactile_port) as sensor:

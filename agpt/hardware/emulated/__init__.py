@@ -6,9 +6,9 @@
   bursts and latched device fault codes, for both emulators and for :class:`PtyBridge`.
 * :class:`KinematicGripper`, :class:`SyntheticTactile` -- the emulators' stand-alone device model
   for tests (not the simulator; ``agpt.sim`` plugs in through the same interfaces).
-* :mod:`agpt.hardware.emulated.sim_rig` -- the MuJoCo simulator in real time behind both
-  emulators (``agpt-emulate``, ``python -m agpt.hardware.emulated``). Not imported here: it needs
-  the ``sim`` extra (mujoco).
+
+The MuJoCo simulator in real time behind these emulators is :mod:`agpt.rigs.sim_rig`
+(``agpt-emulate``): it sits above both this package and the simulator, so nothing here imports it.
 """
 
 from agpt.hardware.emulated.faults import FaultConfig, FaultEvent, FaultInjector

@@ -39,7 +39,7 @@ Command line (runs until Ctrl-C; prints the two pty paths and the controller com
 another terminal)::
 
     agpt-emulate --object wine_bottle --pour 25
-    python -m agpt.hardware.emulated --object milk_bottle --pull 3 --links /tmp/agpt
+    python -m agpt.rigs.sim_rig --object milk_bottle --pull 3 --links /tmp/agpt
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 For each seed: the simulator path (:func:`agpt.control.episode.run_sim_episode`, lock-step), then
 the hardware path as ``agpt-controller --backend hw`` builds it (the EG2 driver behind its I/O
 thread, the tactile reader, the arm link; the shipped controller) against the simulator behind
-the emulated ports (:class:`~agpt.hardware.emulated.sim_rig.SimRig`, arm moved by the
+the emulated ports (:class:`~agpt.rigs.sim_rig.SimRig`, arm moved by the
 controller), the same object, seed and pour. It prints the outcome and the heaviest mass held
 (simulator truth on both), and what the hardware path's controller saw against the simulator
 path's model of the same devices:
@@ -17,9 +17,9 @@ path's model of the same devices:
 
 ::
 
-    python -m agpt.hardware.emulated.compare --object milk_bottle --seeds 0,1,2
-    python -m agpt.hardware.emulated.compare --object wine_bottle --json build/compare.json
-    python -m agpt.hardware.emulated.compare --object milk_bottle --seeds 0,1,2 --sim-only \
+    python -m agpt.rigs.compare --object milk_bottle --seeds 0,1,2
+    python -m agpt.rigs.compare --object wine_bottle --json build/compare.json
+    python -m agpt.rigs.compare --object milk_bottle --seeds 0,1,2 --sim-only \
         --sim-status-age 0.75     # the simulator path with a state as old as the link's
 
 The hardware runs are real time: run them on a quiet machine (the load average is printed).
@@ -89,10 +89,10 @@ def _hardware_run(
     from agpt.control.loop import Controller
     from agpt.hardware.arm_link import ArmLink
     from agpt.hardware.eg2 import EG2Config, EG2Gripper
-    from agpt.hardware.emulated.sim_rig import RigConfig, SimRig
     from agpt.hardware.link import GripperLink
     from agpt.hardware.profiles import ModbusGripperProfile
     from agpt.hardware.tactile import SerialTactileSensor
+    from agpt.rigs.sim_rig import RigConfig, SimRig
 
     rig = SimRig(
         RigConfig(
@@ -315,7 +315,7 @@ def format_result(r: SeedResult) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(
-        prog="python -m agpt.hardware.emulated.compare",
+        prog="python -m agpt.rigs.compare",
         description="The same pour over the simulator path and the hardware path (emulated).",
     )
     p.add_argument("--object", default="milk_bottle")
