@@ -274,7 +274,7 @@ def _emulate(args: list[str], tmp_path: Path) -> tuple[subprocess.Popen[str], st
     """agpt-emulate as a process; returns it, the controller command line it printed and the
     banner before it."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "agpt.rigs.sim_rig", *args],
+        [sys.executable, "-m", "agpt.cli.emulate", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,

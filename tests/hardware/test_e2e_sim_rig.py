@@ -602,7 +602,7 @@ def test_emulate_main_prints_ports_and_stops(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     pytest.importorskip("mujoco")
-    from agpt.rigs.sim_rig import main
+    from agpt.cli.emulate import main
 
     links = tmp_path / "links"
     rc = main(["--duration", "0.6", "--status-every", "0.2", "--links", str(links)])
