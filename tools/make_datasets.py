@@ -6,7 +6,7 @@
 
 This is ``agpt-dataset build`` plus the simulated trials: each trial's truth becomes the marks a
 person would make (agpt.demo.trial), and the same builder as for recorded logs
-(agpt.data.dataset.DatasetBuilder) labels and cuts them as they arrive. ``--trial-logs DIR``
+(agpt.demo.builder.DatasetBuilder) labels and cuts them as they arrive. ``--trial-logs DIR``
 also keeps every trial as its own run log; ``agpt-dataset build --logs DIR`` on them gives the
 same sets row for row (tests/data/test_build.py).
 
@@ -22,8 +22,8 @@ import os
 import sys
 from pathlib import Path
 
-from agpt.data.dataset import SETS, DatasetConfig, DatasetError, build_datasets
 from agpt.demo.build import summary_lines
+from agpt.demo.datasets import SETS, DatasetConfig, DatasetError, build_datasets
 from agpt.executors import ExecutorError, add_executor_args, make_executor
 from agpt.progress import JobProgress
 

@@ -4,7 +4,8 @@
 * :mod:`agpt.data.recorder` -- :class:`RunRecorder`, the one writer for every run.
 * :mod:`agpt.data.reader` -- :func:`read_log`, with schema-version and column checks.
 * :mod:`agpt.data.replay` -- :class:`ReplayBackend`, a log served through the device interfaces.
-* :mod:`agpt.data.dataset` -- the three training sets (imports the simulator).
+* :mod:`agpt.data.dataset` -- a built dataset: its three sets, loading one checked (building
+  one is :mod:`agpt.demo.datasets`).
 
 See docs/data.md. Nothing heavy is imported here (no MuJoCo): a controller on hardware records
 through this package without the simulator installed.

@@ -23,7 +23,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
-from agpt.data.dataset import (
+from agpt.demo.datasets import (
     PAPER_COUNTS,
     SETS,
     BuildConfig,

@@ -8,16 +8,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agpt.data.dataset import (
+from agpt.data.dataset import load_set
+from agpt.data.reader import read_log
+from agpt.demo.datasets import (
     SETS,
     DatasetConfig,
     DatasetError,
     build_datasets,
     check_no_test_objects,
-    load_set,
     make_protocol,
 )
-from agpt.data.reader import read_log
 from agpt.sim.catalog import load_builtin_objects
 
 SAMPLE = Path(__file__).parent / "sample"

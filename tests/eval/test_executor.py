@@ -274,7 +274,7 @@ def _row_hashes(out: Path) -> dict[str, list[str]]:
 
 
 def test_datasets_on_ray_equal_the_process_pool(ray_local: Any, tmp_path: Path) -> None:
-    from agpt.data.dataset import DatasetConfig, build_datasets
+    from agpt.demo.datasets import DatasetConfig, build_datasets
 
     cfg = DatasetConfig(n_trials=6, seed=3)
     with ProcessExecutor(2, start_method="fork") as pool:

@@ -14,7 +14,7 @@ pytest.importorskip("mujoco")
 torch = pytest.importorskip("torch")
 
 from agpt.core import load_adaptation, load_initial_grasp, load_stability  # noqa: E402
-from agpt.data.dataset import DatasetConfig, build_datasets  # noqa: E402
+from agpt.demo.datasets import DatasetConfig, build_datasets  # noqa: E402
 from agpt.learning.train import (  # noqa: E402
     TrainConfig,
     TrainingDataError,
