@@ -6,7 +6,7 @@ One call = at most ``1 + retries`` Modbus transactions and never longer than ``c
   starts the motion; ``read_state()`` is ONE function-3 read of the state block.
 * Every attempt gets ``min(attempt_timeout_s, time left in the budget)``; a new attempt starts only
   if the time left covers at least one round trip at the link's baud rate. The read deadline is
-  enforced by :class:`_DeadlinePort`, the serial-like object minimalmodbus talks through, so the
+  enforced by :class:`DeadlinePort`, the serial-like object minimalmodbus talks through, so the
   budget holds however minimalmodbus sizes its reads.
 * Timeouts and CRC/framing errors are retried (all our requests are idempotent: writing the same
   set-points, stop or clear twice has the same effect as once); Modbus exception replies are not
@@ -42,6 +42,7 @@ from agpt.hardware.errors import (
     HardwareError,
     ModbusExceptionReply,
 )
+from agpt.hardware.modbus_port import DeadlinePort
 from agpt.hardware.profiles import EG2_4C2, FaultInfo, ModbusGripperProfile
 
 T = TypeVar("T")
@@ -88,96 +89,6 @@ def _with_context(err: HardwareError, attempts: int, elapsed_s: float) -> Hardwa
     return type(err)(message)
 
 
-class _DeadlinePort:
-    """Serial-like wrapper that minimalmodbus uses as its port (it accepts any object with
-    ``open/close/read/write/is_open``).
-
-    It adds what minimalmodbus lacks for a control loop: reads end at an absolute deadline set by
-    the driver per attempt, an exception reply (5 bytes) ends the read at once instead of waiting
-    for the timeout, and the raw reply is kept so that the exception code can be recovered
-    (minimalmodbus raises exception replies with a message only).
-    """
-
-    def __init__(self, ser: Any) -> None:
-        self.ser = ser
-        self.deadline = float("inf")
-        self.last_reply = b""
-
-    # attributes minimalmodbus reads
-    @property
-    def port(self) -> str | None:
-        name = getattr(self.ser, "port", None)
-        return name if isinstance(name, str) else f"<{type(self.ser).__name__}@{id(self.ser):x}>"
-
-    @property
-    def baudrate(self) -> int:
-        return int(getattr(self.ser, "baudrate", 115200))
-
-    @property
-    def timeout(self) -> float | None:
-        return max(0.0, self.deadline - time.monotonic())
-
-    @timeout.setter
-    def timeout(self, value: float | None) -> None:
-        pass  # the deadline rules; minimalmodbus never needs to change it
-
-    @property
-    def is_open(self) -> bool:
-        return bool(self.ser.is_open)
-
-    def open(self) -> None:
-        self.ser.open()
-
-    def close(self) -> None:
-        self.ser.close()
-
-    def reset_input_buffer(self) -> None:
-        # Drop stale bytes (a late reply to an attempt that already timed out).
-        reset = getattr(self.ser, "reset_input_buffer", None)
-        if reset is not None:
-            reset()
-
-    def reset_output_buffer(self) -> None:
-        reset = getattr(self.ser, "reset_output_buffer", None)
-        if reset is not None:
-            reset()
-
-    def flush(self) -> None:
-        flush = getattr(self.ser, "flush", None)
-        if flush is not None:
-            flush()
-
-    def write(self, data: bytes) -> int | None:
-        result = self.ser.write(data)
-        return int(result) if result is not None else None
-
-    def _read_some(self, n: int) -> bytes:
-        remaining = self.deadline - time.monotonic()
-        if remaining <= 0:
-            return b""
-        self.ser.timeout = remaining
-        data = self.ser.read(n)
-        return bytes(data)
-
-    def read(self, size: int = 1) -> bytes:
-        buf = b""
-        while len(buf) < size:
-            if len(buf) < 2:
-                # Read the address and function code first: they say whether this is a 5-byte
-                # exception reply, which would otherwise leave the read waiting for the timeout.
-                chunk = self._read_some(min(2 - len(buf), size - len(buf)))
-            else:
-                exc_len = 5 if buf[1] & 0x80 else size
-                if len(buf) >= exc_len:
-                    break
-                chunk = self._read_some(min(size, exc_len) - len(buf))
-            if not chunk:
-                break
-            buf += chunk
-        self.last_reply = buf
-        return buf
-
-
 class EG2Gripper(Gripper):
     """An EG2-class gripper on a Modbus RTU link (DESIGN §3).
 
@@ -207,7 +118,7 @@ class EG2Gripper(Gripper):
         self._clock = clock
         self._serial: Any = None
         self._owns_serial = False
-        self._port: _DeadlinePort | None = None
+        self._port: DeadlinePort | None = None
         self._instrument: minimalmodbus.Instrument | None = None
         #: Transactions attempted / failed by kind, and retries used, since connect().
         self.counters: dict[str, int] = {
@@ -253,7 +164,7 @@ class EG2Gripper(Gripper):
             self._owns_serial = False
             if not self._serial.is_open:
                 self._serial.open()
-        self._port = _DeadlinePort(self._serial)
+        self._port = DeadlinePort(self._serial)
         instrument = minimalmodbus.Instrument(self._port, self.slave_id, minimalmodbus.MODE_RTU)
         instrument.clear_buffers_before_each_transaction = True
         instrument.close_port_after_each_call = False
