@@ -17,8 +17,8 @@ flushes the rest, compacts the chunks into ``data.parquet`` (written to a tempor
 then the chunks deleted: a crash during compaction leaves either the chunks or the compact file
 plus stale chunks, and readers prefer the compact file) and marks ``meta.json`` complete.
 
-Rows are plain mappings from column name to value; :func:`tick_row` builds the standard part
-from the device dataclasses of :mod:`agpt.hardware.base`, :func:`sim_row` the ``sim.*`` part.
+Rows are plain mappings from column name to value, built by :mod:`agpt.data.rows`
+(:func:`~agpt.data.rows.tick_row`, :func:`~agpt.data.rows.sim_row`; re-exported here).
 """
 
 from __future__ import annotations
@@ -37,15 +37,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 import agpt
+from agpt.data.rows import RecorderError, RowBuffer, sim_row, tactile_counts, tick_row
 from agpt.data.schema import (
     FPS,
     N_POSE,
-    N_TACTILE,
     POSE_LAYOUT,
     SCHEMA_VERSION,
     TACTILE_LAYOUT,
@@ -53,20 +52,13 @@ from agpt.data.schema import (
     Schema,
     make_schema,
 )
-from agpt.hardware.base import GripperCommand, GripperState, Pose, TactileFrame
 
 META_NAME = "meta.json"
 COMPACT_NAME = "data.parquet"
 CHUNK_DIR = "data"
-#: 0.5 s at 160 Hz: the most a crash may lose (issue 4).
+#: 0.5 s at 160 Hz: the most a crash may lose.
 DEFAULT_FLUSH_ROWS = 80
 COMPRESSION = "zstd"
-
-_ZERO_TACTILE = np.zeros(N_TACTILE, dtype=np.uint16)
-
-
-class RecorderError(RuntimeError):
-    """Misuse of a recorder (unknown column, missing required value, closed recorder)."""
 
 
 def write_json_atomic(path: Path, obj: Any) -> None:
@@ -74,112 +66,6 @@ def write_json_atomic(path: Path, obj: Any) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n", encoding="utf-8")
     os.replace(tmp, path)
-
-
-def tick_row(
-    *,
-    frame: TactileFrame | None,
-    state: GripperState,
-    pose: Pose,
-    command: GripperCommand,
-    sent: bool,
-    phase: str,
-) -> dict[str, Any]:
-    """The standard observation/action columns of one tick from the device dataclasses.
-
-    ``command`` is what the device was last sent (``Gripper.command`` return value); ``sent``
-    says whether it was written during this tick.
-    """
-    return {
-        "observation.tactile": frame.counts if frame is not None else _ZERO_TACTILE,
-        "observation.tactile_seq": frame.seq if frame is not None else -1,
-        "observation.tactile_t_us": frame.t_us if frame is not None else -1,
-        "observation.opening": state.opening,
-        "observation.force": state.force,
-        "observation.force_n": state.force_n,
-        "observation.gripper_status": int(state.status),
-        "observation.error_code": state.error_code,
-        "observation.pose": pose.as_vector(),
-        "action.opening": command.opening,
-        "action.speed": command.speed,
-        "action.force": command.force,
-        "action.sent": sent,
-        "phase": phase,
-    }
-
-
-def sim_row(truth: Any) -> dict[str, float]:
-    """``sim.*`` columns from an :class:`agpt.sim.SimTruth` (typed loosely: no mujoco import)."""
-    cols: dict[str, float] = dict(truth.as_columns())
-    cols["sim.external_force_z_n"] = float(truth.external_force_n[2])
-    return cols
-
-
-def _column_array(col: Column, values: list[Any]) -> pa.Array:
-    """One Arrow array from buffered Python / numpy values of one column."""
-    t = col.arrow
-    if pa.types.is_fixed_size_list(t):
-        width = col.width
-        flat = np.asarray(np.concatenate([np.asarray(v).reshape(-1) for v in values]))
-        if flat.size != width * len(values):
-            raise RecorderError(f"column {col.name!r}: every value must have {width} elements")
-        vt = t.value_type
-        return pa.FixedSizeListArray.from_arrays(pa.array(flat.astype(vt.to_pandas_dtype())), width)
-    if pa.types.is_string(t):
-        return pa.array([str(v) for v in values], type=t)
-    if pa.types.is_boolean(t):
-        return pa.array([bool(v) for v in values], type=t)
-    arr = np.asarray(values, dtype=t.to_pandas_dtype())
-    return pa.array(arr, type=t)
-
-
-class RowBuffer:
-    """Rows of one schema buffered column-wise in memory; ``take()`` turns them into a table.
-
-    The recorder flushes one of these to disk; a simulator worker process fills one per trial
-    and sends the table to the process that writes the dataset.
-    """
-
-    def __init__(self, schema: Schema, *, where: str = "<buffer>") -> None:
-        self.schema = schema
-        self.arrow_schema = schema.arrow()
-        self.where = where
-        self.columns: dict[str, list[Any]] = {c.name: [] for c in schema.columns}
-        self.n = 0
-
-    def append(self, row: Mapping[str, Any], auto: Mapping[str, Any]) -> None:
-        """Buffer one row; ``auto`` supplies index values the row leaves out."""
-        buf = self.columns
-        for name in row:
-            if name not in buf:
-                raise RecorderError(
-                    f"{self.where}: column {name!r} is not in the log schema; declare it with "
-                    "Column(...) in extra_columns when opening the recorder"
-                )
-        done: list[str] = []
-        for col in self.schema.columns:
-            name = col.name
-            if name in row:
-                value = row[name]
-            elif name in auto:
-                value = auto[name]
-            elif col.default is not None:
-                value = col.default
-            else:
-                for d in done:  # undo the partial row so the columns stay rectangular
-                    buf[d].pop()
-                raise RecorderError(f"{self.where}: row misses required column {name!r}")
-            buf[name].append(value)
-            done.append(name)
-        self.n += 1
-
-    def take(self, arrow_schema: pa.Schema | None = None) -> pa.Table:
-        """The buffered rows as a table (then empty)."""
-        arrays = [_column_array(c, self.columns[c.name]) for c in self.schema.columns]
-        for v in self.columns.values():
-            v.clear()
-        self.n = 0
-        return pa.Table.from_arrays(arrays, schema=arrow_schema or self.arrow_schema)
 
 
 _OPEN: weakref.WeakSet[RunRecorder] = weakref.WeakSet()
@@ -438,11 +324,6 @@ class RunRecorder:
         shutil.rmtree(chunk_dir)
 
 
-def tactile_counts(frame: TactileFrame | None) -> npt.NDArray[np.uint16]:
-    """The frame's counts, or zeros before the first frame (what the log stores)."""
-    return frame.counts if frame is not None else _ZERO_TACTILE
-
-
 __all__ = [
     "COMPACT_NAME",
     "DEFAULT_FLUSH_ROWS",
@@ -452,6 +333,7 @@ __all__ = [
     "RowBuffer",
     "RunRecorder",
     "sim_row",
+    "tactile_counts",
     "tick_row",
     "write_json_atomic",
 ]
