@@ -113,7 +113,7 @@ def demonstrate(kind: str, obj: str, out: Path, tmp: Path) -> dict[str, Any]:
         assert rig.arm_port is not None
         term = Terminal(
             [
-                sys.executable, "-m", "agpt.demo.teleop",
+                sys.executable, "-m", "agpt.cli.teleop",
                 "--gripper-port", rig.gripper_port, "--tactile-port", rig.tactile_port,
                 "--arm-port", rig.arm_port, "--profile", "eg2-4c2",
                 "--max-force-n", f"{rig.host_profile.max_force_n:g}",

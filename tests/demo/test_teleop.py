@@ -36,7 +36,7 @@ def test_keyboard_demo_through_a_pty(tmp_path: Path) -> None:
         [
             sys.executable,
             "-m",
-            "agpt.demo.teleop",
+            "agpt.cli.teleop",
             "--sim",
             "spice_jar",
             "--out",
@@ -91,7 +91,7 @@ def test_marks_undo_and_the_next_demonstration(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     master, slave = os.openpty()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "agpt.demo.teleop", "--sim", "spice_jar", "--out", str(out),
+        [sys.executable, "-m", "agpt.cli.teleop", "--sim", "spice_jar", "--out", str(out),
          "--duration", "30", "--speed-factor", "2"],
         stdin=slave, stdout=slave, stderr=slave, close_fds=True,
     )  # fmt: skip

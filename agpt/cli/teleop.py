@@ -1,0 +1,224 @@
+"""``agpt-teleop``: keyboard demonstrations on the simulator or on the devices
+(:class:`agpt.demo.teleop.KeyboardTeleop`; see that module for the keys and the marks)::
+
+    agpt-teleop --sim spice_jar --out runs/demo1
+    agpt-teleop --gripper-port /dev/ttyUSB0 --tactile-port /dev/ttyACM0 --object cup \
+        --out runs/hw-demo1
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from agpt.data.recorder import RunRecorder, sim_row
+from agpt.demo.teleop import KeyboardTeleop, StaticArm
+from agpt.hardware.base import (
+    ArmPose,
+)
+from agpt.hardware.errors import HardwareError
+
+
+def _paced(step: Callable[[], float], speed_factor: float) -> Callable[[], float]:
+    """Wrap a simulator step so that sim time follows the wall clock (x ``speed_factor``)."""
+    t_wall0 = time.monotonic()
+
+    def advance() -> float:
+        t = step()
+        ahead = t / speed_factor - (time.monotonic() - t_wall0)
+        if ahead > 0:
+            time.sleep(ahead)
+        return t
+
+    return advance
+
+
+def _hw_clock(rate_hz: float) -> Callable[[], float]:
+    """Fixed-rate tick on hardware: sleep to the next deadline, return time since start."""
+    t0 = time.monotonic()
+    k = 0
+
+    def advance() -> float:
+        nonlocal k
+        k += 1
+        deadline = t0 + k / rate_hz
+        now = time.monotonic()
+        if deadline > now:
+            time.sleep(deadline - now)
+        return time.monotonic() - t0
+
+    return advance
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="agpt-teleop",
+        description="Keyboard demonstration: drive the gripper, mark the moments the datasets "
+        "need (agpt.demo.teleop; then agpt-dataset build)",
+    )
+    p.add_argument("--out", type=Path, required=True, help="run log directory to create")
+    p.add_argument("--object", help="name of the object demonstrated (the dataset's split)")
+    p.add_argument("--sim", metavar="OBJECT", help="demonstrate on the simulator with OBJECT")
+    p.add_argument("--objects", default="train", help="catalog for --sim ('train', 'test', file)")
+    p.add_argument("--grasp-height-mm", type=float, default=0.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--speed-factor", type=float, default=1.0, help="sim time per wall second")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--overwrite", action="store_true")
+    hw = p.add_argument_group("hardware")
+    hw.add_argument("--gripper-port", help="gripper serial port (RS-485 adapter)")
+    hw.add_argument("--tactile-port", help="tactile board serial port")
+    hw.add_argument("--arm-port", help="arm link (agpt.hardware.arm_link): u / j move the arm")
+    hw.add_argument(
+        "--profile", default="eg2-4c2", help="gripper profile: eg2-4c2 (Modbus RTU) or eg2-4b1"
+    )
+    hw.add_argument("--max-force-n", type=float, help="grip force of set-point 1000 (N), measured")
+    hw.add_argument("--slave-id", type=int, default=1)
+    hw.add_argument("--gripper-baud", type=int, default=115200)
+    hw.add_argument("--tactile-baud", type=int, default=921600)
+    hw.add_argument("--gripper-timeout-ms", type=float, default=40.0, help="reply timeout (40)")
+    hw.add_argument("--gripper-retries", type=int, default=2, help="retries per call (2)")
+    hw.add_argument("--gripper-budget-ms", type=float, default=130.0, help="per call (130)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = _parser()
+    args = p.parse_args(argv)
+    if bool(args.sim) == bool(args.gripper_port):
+        p.error("give either --sim OBJECT or --gripper-port/--tactile-port")
+    try:
+        summary = _run_sim(p, args) if args.sim else _run_hw(p, args)
+    except HardwareError as exc:
+        print(
+            f"\nagpt-teleop: error: {exc} (the log so far is kept in {args.out})", file=sys.stderr
+        )
+        return 2
+    print(
+        f"recorded {summary['rows']} ticks to {args.out}: {summary['demonstrations']} "
+        f"demonstration(s), {summary['marks']} mark(s)"
+    )
+    return 0
+
+
+def _run_sim(p: argparse.ArgumentParser, args: argparse.Namespace) -> dict[str, Any]:
+    from agpt.sim.catalog import resolve_objects
+    from agpt.sim.world import SimWorld
+
+    catalog = resolve_objects(args.objects)
+    if args.sim not in catalog:
+        p.error(f"object {args.sim!r} not in {args.objects!r}: {', '.join(sorted(catalog))}")
+    world = SimWorld(catalog[args.sim], seed=args.seed, grasp_height_mm=args.grasp_height_mm)
+    world.connect()
+    rec = RunRecorder(
+        args.out,
+        sim=True,
+        source="sim",
+        object_name=args.sim,
+        seed=args.seed,
+        info={
+            "demonstrator": "keyboard",
+            "catalog": args.objects,
+            "max_force_n": world.gripper.max_force_n,
+        },
+        overwrite=args.overwrite,
+    )
+
+    def truth() -> dict[str, float]:
+        return sim_row(world.truth())
+
+    try:
+        with rec:
+            tele = KeyboardTeleop(
+                world.gripper,
+                world.tactile,
+                world.arm,
+                rec,
+                advance=_paced(world.tick, args.speed_factor),
+                truth=truth,
+                object_name=args.sim,
+            )
+            return tele.run(args.duration)
+    finally:
+        world.disconnect()
+
+
+def _run_hw(p: argparse.ArgumentParser, args: argparse.Namespace) -> dict[str, Any]:
+    import dataclasses
+
+    from agpt.hardware.eg2 import EG2Config
+    from agpt.hardware.factory import open_gripper
+    from agpt.hardware.profiles import PROFILES
+    from agpt.hardware.tactile import SerialTactileSensor
+
+    if not args.tactile_port:
+        p.error("hardware needs --tactile-port too")
+    if args.profile not in PROFILES:
+        p.error(f"unknown gripper profile {args.profile!r}; known: {sorted(PROFILES)}")
+    profile = PROFILES[args.profile]
+    if args.max_force_n is not None:
+        profile = dataclasses.replace(profile, max_force_n=args.max_force_n)
+    driver = EG2Config(
+        attempt_timeout_s=args.gripper_timeout_ms / 1000.0,
+        retries=args.gripper_retries,
+        call_budget_s=args.gripper_budget_ms / 1000.0,
+        connect_budget_s=max(0.5, 5 * args.gripper_budget_ms / 1000.0),
+    )
+    gripper = open_gripper(
+        args.gripper_port, profile, slave_id=args.slave_id, baudrate=args.gripper_baud,
+        config=driver, connect=False,
+    )  # fmt: skip
+    tactile = SerialTactileSensor(args.tactile_port, baudrate=args.tactile_baud)
+    arm: ArmPose = StaticArm()
+    opened: list[Any] = []
+    try:
+        gripper.connect()
+        opened.append(gripper)
+        tactile.connect()
+        opened.append(tactile)
+        if args.arm_port:
+            from agpt.hardware.arm_link import ArmLink
+
+            link = ArmLink(args.arm_port)
+            link.connect()
+            opened.append(link)
+            arm = link
+        rec = RunRecorder(
+            args.out,
+            source="hw",
+            object_name=args.object,
+            info={
+                "demonstrator": "keyboard",
+                "max_force_n": gripper.max_force_n,
+                "profile": profile.name,
+                "gripper_port": args.gripper_port,
+                "tactile_port": args.tactile_port,
+                "arm_port": args.arm_port,
+            },
+            overwrite=args.overwrite,
+        )
+        with rec:
+            tele = KeyboardTeleop(
+                gripper,
+                tactile,
+                arm,
+                rec,
+                advance=_hw_clock(160.0),
+                object_name=args.object,
+                hardware=True,
+            )
+            return tele.run(args.duration)
+    finally:
+        for dev in reversed(opened):
+            with contextlib.suppress(Exception):
+                dev.disconnect()
+
+
+if __name__ == "__main__":
+    with contextlib.suppress(KeyboardInterrupt):
+        raise SystemExit(main())
