@@ -12,6 +12,12 @@ say "ruff format --check"
 ruff format --check agpt tests tools
 say "mypy agpt"
 mypy agpt
+say "lint-imports (the layering of docs/architecture.md, contracts in pyproject.toml)"
+# -S: without the site hooks the editable install's import hook is not loaded (it also maps the
+# checkout root into the package), so the graph is built from agpt/ alone; PYTHONPATH gives the
+# checkout first, then the environment's packages.
+PYTHONPATH=".:$(python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')" \
+  python -S "$(command -v lint-imports)"
 
 say "C++ core tests (ctest)"
 cmake -S . -B build/ctest -DAGPT_BUILD_TESTS=ON -DAGPT_BUILD_PYTHON=OFF -DAGPT_BUILD_COMPAT=OFF \
