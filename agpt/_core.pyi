@@ -154,7 +154,7 @@ class AttentionPolicy:
         ...
 class TickEngine:
     """
-    Stability score and policy step in one call per control tick.
+    Stability score, policy step and initial grasp opening in one call per control tick.
     """
     OUT_SIZE: typing.ClassVar[int] = 4
     def __init__(self, stability: StabilityScorer, policy: AttentionPolicy, grasp: Mlp) -> None:

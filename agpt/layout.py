@@ -2,7 +2,7 @@
 
 The stability vector X = (S, theta, P), d = 40; the initial grasp input (S, theta), 33; the
 adaptation step input (dS, S, theta, dtheta), 66. Taxel order: finger 0 taxels 0..15 row-major,
-then finger 1 (DESIGN §3).
+then finger 1 (docs/architecture.md#units; the model files: docs/model_files.md).
 """
 
 from __future__ import annotations

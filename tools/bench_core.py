@@ -32,7 +32,7 @@ from agpt.core.timing import measure  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# Targets from the core issue (medians through Python on a 2-core machine).
+# Targets for the core's speed (medians through Python on a 2-core machine).
 TARGETS = {
     "gmm_vs_sklearn": 100.0,
     "mlp_vs_torch": 15.0,

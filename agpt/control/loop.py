@@ -1,6 +1,6 @@
 """The controller: a fixed-rate loop around the state machine and one call into the C++ core.
 
-One tick (DESIGN §2):
+One tick (docs/architecture.md#one-tick):
 
 1. read the newest tactile frame, the gripper state and the arm pose;
 2. build the features into preallocated buffers (:class:`agpt.features.FeaturePipeline`);

@@ -10,10 +10,12 @@ decision logic run offline on a recorded sim or hardware run::
         frame = backend.tactile.latest()       # the recorded TactileFrame (or None)
         state = backend.gripper.read_state()   # the recorded GripperState
         pose = backend.arm.read_pose()         # the recorded Pose
-        cmd = controller.step(frame, state, pose)
-        backend.gripper.command(*cmd)          # recorded for comparison, never executed
+        opening, speed, force = decide(frame, state, pose)   # any decision logic
+        backend.gripper.command(opening, speed, force)  # recorded for comparison, never executed
     diff = backend.compare_commands()          # what was sent then vs now
 
+The controller itself is replayed this way by :mod:`agpt.control.replay` (``agpt-replay``): it
+wraps this backend as the controller's backend and runs ``Controller.step()`` once per row.
 Nothing here moves hardware or integrates physics: the log is the world.
 """
 

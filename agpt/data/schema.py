@@ -1,4 +1,4 @@
-"""The run-log schema: one row per 160 Hz tick, LeRobot-style column names (DESIGN §3).
+"""The run-log schema: one row per 160 Hz tick, LeRobot-style column names (docs/data.md).
 
 Every run -- a demonstration or a controller run, on the simulator or on hardware -- is written
 with the same base columns (:data:`BASE_COLUMNS`). Callers add their own columns at open time
@@ -24,7 +24,7 @@ import pyarrow as pa
 SCHEMA_VERSION = 1
 #: Tick rate of every log (the tactile board's frame rate).
 FPS = 160
-#: Taxel order of ``observation.tactile`` (DESIGN §3).
+#: Taxel order of ``observation.tactile`` (docs/architecture.md#units).
 TACTILE_LAYOUT = "finger0 taxels 0..15 row-major (4x4, rows top->bottom), then finger1"
 POSE_LAYOUT = ("x", "y", "z", "qw", "qx", "qy", "qz")
 N_TACTILE = 32

@@ -27,7 +27,8 @@ class DatasetConfig:
 
     n_trials: int = 1200
     seed: int = 0
-    objects: str = "train"  # training catalog: "train" or a catalog file (DESIGN §3 format)
+    #: Training catalog: "train" or a catalog file (docs/simulator.md#objects).
+    objects: str = "train"
     test_objects: str = "test"  # never allowed in training data
     careless_share: float = 0.17  # 204 of 1200: the stability negatives
     disturbances: tuple[str, ...] = ("pull", "press", "pour")

@@ -304,7 +304,7 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     from agpt.core import MODELS_DIR
 
     p.add_argument(
-        "--objects", default="test", help="catalog: 'test', 'train' or a TOML file (DESIGN §3)"
+        "--objects", default="test", help="catalog: test, train or a TOML file (docs/simulator.md)"
     )
     p.add_argument("--object", action="append", help="only this object (repeatable)")
     p.add_argument("--seeds", type=int, default=3, help="seeds per object and controller (Table I)")

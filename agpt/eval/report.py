@@ -171,7 +171,7 @@ def aggregate_suite(runs: list[dict[str, Any]], controllers: Iterable[str]) -> d
     return {"per_controller": per_controller, "per_case": per_case}
 
 
-# -- acceptance (issue 8, "what must be shown") ------------------------------------------------
+# -- acceptance ("what must be shown") -------------------------------------------------------------
 def acceptance(table1: list[dict[str, Any]], suite: dict[str, Any] | None) -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
 

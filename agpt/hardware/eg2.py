@@ -90,7 +90,7 @@ def _with_context(err: HardwareError, attempts: int, elapsed_s: float) -> Hardwa
 
 
 class EG2Gripper(Gripper):
-    """An EG2-class gripper on a Modbus RTU link (DESIGN §3).
+    """An EG2-class gripper on a Modbus RTU link (docs/hardware.md#eg2-agpthardwareeg2eg2gripper).
 
     ``port`` is a device path (opened here, 8N1 at ``baudrate``) or an already open serial-like
     object (used as is, and not closed by ``disconnect()``). Not thread-safe: one owner (the

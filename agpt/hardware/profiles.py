@@ -15,8 +15,8 @@ The drivers, the emulated devices and the tests all read addresses, command code
 status values and fault codes from a profile; none appears in their logic. A different firmware or
 a different member of the family is a new profile, not a code change.
 
-The default :data:`EG2_4C2` follows the documented EG2-4C2 map of the same family (DESIGN §3). It is
-**not yet verified on an EG2-4B**: see ``docs/hardware.md`` for the checklist (addresses, whether
+The default :data:`EG2_4C2` follows the documented EG2-4C2 map of the same family. It is **not
+yet verified on an EG2-4B**: see ``docs/hardware.md`` for the checklist (addresses, whether
 the 3-register write starts the motion, the stop/clear values, the fault code table, the maximum
 force, the reply turnaround). :data:`EG2_4B1` follows the public EG2-4B1 driver; what it takes
 from that driver and what is inferred is marked field by field below and in ``docs/hardware.md``.
@@ -51,9 +51,9 @@ class FaultInfo:
     clearable: bool = True
 
 
-#: EG2 family status register values (DESIGN §3). The EG2-4B1's run-state byte uses the same six
-#: values (public driver: open at the maximum, closed at the minimum, stopped, closing, opening,
-#: stopped on the object by the force threshold).
+#: EG2 family status register values (docs/hardware.md). The EG2-4B1's run-state byte uses the
+#: same six values (public driver: open at the maximum, closed at the minimum, stopped, closing,
+#: opening, stopped on the object by the force threshold).
 EG2_STATUS_CODES: Mapping[int, GripperStatus] = MappingProxyType(
     {
         1: GripperStatus.OPEN,
@@ -351,7 +351,7 @@ class FramedGripperProfile(GripperProfile):
         return max(lo, min(hi, int(value)))
 
 
-#: Default profile: the documented EG2-4C2 map (DESIGN §3), to be verified on an EG2-4B.
+#: Default profile: the documented EG2-4C2 map (docs/hardware.md), to be verified on an EG2-4B.
 EG2_4C2 = ModbusGripperProfile(
     name="eg2-4c2",
     setpoint_start=1010,

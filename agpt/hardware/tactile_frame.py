@@ -1,6 +1,7 @@
 """The tactile board's frame: its format, an encoder, and a pure stream parser.
 
-Frame (DESIGN §3, configurable through :class:`FrameFormat`)::
+Frame (docs/hardware.md#tactile-board-agpthardwaretactile, configurable through
+:class:`FrameFormat`)::
 
     AA 55 | ver 0x01 | len 70 | seq u16 LE | t_us u32 LE | 32 x u16 LE | CRC16 LE
               '------------------ CRC-16/CCITT-FALSE over these ------------------'
@@ -38,7 +39,7 @@ def crc16_ccitt_false(data: bytes | bytearray | memoryview, init: int = 0xFFFF) 
 
 @dataclass(frozen=True, slots=True)
 class FrameFormat:
-    """Layout of one tactile frame. The defaults are our board's format (DESIGN §3)."""
+    """Layout of one tactile frame. The defaults are our board's format (docs/hardware.md)."""
 
     header: bytes = b"\xaa\x55"
     version: int = 0x01

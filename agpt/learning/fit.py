@@ -1,6 +1,6 @@
 """Training loops for the three models, on arrays (the dataset plumbing is in agpt.learning.train).
 
-Paper defaults (DESIGN §1), every one overridable:
+Paper defaults (docs/training/report.md), every one overridable:
 
 * initial grasp: MLP, MSE, SGD, lr 1e-3, batch 64, 50 epochs, 80/20 split. Plain SGD at lr 1e-3
   barely moves in 50 epochs; momentum 0.9 is one addition (``momentum=0`` is the paper's). The

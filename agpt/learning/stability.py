@@ -8,7 +8,8 @@ Two forms, both scored by the C++ core after :meth:`StabilityEstimator.save`:
   searched in log space because in d = 40 the linear values underflow).
 * ``ratio`` -- class-conditional: one mixture for stable, one for unstable grasps, scored by the
   log-likelihood ratio. On real tactile data the one-class density alone scored at chance while the
-  ratio reached about 0.9 ROC AUC (DESIGN §4), so ``mode="auto"`` picks by validation AUC.
+  ratio reached about 0.9 ROC AUC (docs/training/real_data.md), so ``mode="auto"`` picks by
+  validation AUC.
 
 Heavy-tailed features (tactile pressures: a median of a few tens of counts, a 99th percentile in
 the hundreds) can be compressed first, x <- log1p(max(x, 0) / c) with c = ``compress_factor`` x

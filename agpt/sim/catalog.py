@@ -1,4 +1,4 @@
-"""Object catalog: TOML files of graspable objects (DESIGN §3 format), loaded and validated.
+"""Object catalog: TOML files of graspable objects, loaded and validated (docs/simulator.md).
 
 One TOML table per object::
 
@@ -118,7 +118,7 @@ def parse_objects(text: str, path: Path | str = "<string>") -> dict[str, ObjectS
 
 
 def load_objects(path: Path | str) -> dict[str, ObjectSpec]:
-    """Load any catalog file in the DESIGN §3 format; raises :class:`CatalogError` on bad input."""
+    """Load any catalog file in the format above; raises :class:`CatalogError` on bad input."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")

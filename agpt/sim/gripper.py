@@ -1,6 +1,6 @@
 """Simulated EG2-class gripper: the device behind :class:`agpt.hardware.base.Gripper`.
 
-Semantics follow the real device (DESIGN §3 register profile):
+Semantics follow the real device (its register profile: agpt.hardware.profiles, docs/hardware.md):
 
 * ``command(opening, speed, force)`` -- one 3-register write. Values are clamped to 0..1000 and
   the clamped command is returned (LeRobot's "return what was actually sent"). The motion starts

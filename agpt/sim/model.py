@@ -30,9 +30,10 @@ from agpt.sim.catalog import ObjectSpec
 class PhysicsConfig:
     """MuJoCo settings and the mechanical parameters of the rig (see docs/simulator.md)."""
 
-    # 1/640 s: about 1.5 ms (DESIGN §4) and exactly 4 steps per 160 Hz tactile frame.
+    # 1/640 s: about 1.5 ms (docs/simulator.md, MuJoCo settings) and exactly 4 steps per 160 Hz
+    # tactile frame.
     timestep_s: float = 1.0 / 640.0
-    noslip_iterations: int = 1  # DESIGN §4: 1-3; 1 is 1.5x faster and within 5 % (tests)
+    noslip_iterations: int = 1  # 1-3 (docs/simulator.md); 1 is 1.5x faster and within 5 % (tests)
     impratio: float = 10.0
     # Newton solver tolerance. MuJoCo's default 1e-8 took 3.0 iterations per step on the
     # pour_wine trial, 1e-7 takes 2.2 (physics -25 %) with the same slip, creep and drop figures

@@ -336,7 +336,8 @@ PYBIND11_MODULE(AGPT_MODULE_NAME, m) {
       .def_property_readonly("steps", &AttentionPolicy::steps);
 
   py::class_<TickEngine, std::shared_ptr<TickEngine>>(
-      m, "TickEngine", py::module_local(), "Stability score and policy step in one call per control tick.")
+      m, "TickEngine", py::module_local(),
+      "Stability score, policy step and initial grasp opening in one call per control tick.")
       .def(py::init([](std::shared_ptr<StabilityScorer> s, std::shared_ptr<AttentionPolicy> p,
                        std::shared_ptr<Mlp> g) {
              return std::make_shared<TickEngine>(std::move(s), std::move(p), std::move(g));

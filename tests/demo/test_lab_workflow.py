@@ -1,4 +1,4 @@
-"""The lab's workflow end to end on the emulated hardware path (issue 17; docs/lab_workflow.md).
+"""The lab's workflow end to end on the emulated hardware path (docs/lab_workflow.md).
 
 The simulator sits behind ptys (SimRig: an EG2 Modbus slave, a tactile board, an arm link). A
 scripted key sequence, typed into a pseudo-terminal, drives ``agpt-teleop --gripper-port ...
