@@ -23,7 +23,6 @@ Addresses, field order, scales, status values and fault meanings come from the p
 
 from __future__ import annotations
 
-import contextlib
 import termios
 import time
 from collections.abc import Callable
@@ -42,7 +41,7 @@ from agpt.hardware.errors import (
     HardwareError,
     ModbusExceptionReply,
 )
-from agpt.hardware.modbus_port import DeadlinePort
+from agpt.hardware.gripper_port import DeadlinePort, close_gripper_serial, open_gripper_serial
 from agpt.hardware.profiles import EG2_4C2, FaultInfo, ModbusGripperProfile
 
 T = TypeVar("T")
@@ -144,26 +143,13 @@ class EG2Gripper(Gripper):
     def connect(self) -> None:
         if self._instrument is not None:
             return
-        p = self.profile
-        if isinstance(self.port, str):
-            try:
-                self._serial = serial.Serial(
-                    port=self.port,
-                    baudrate=self.baudrate,
-                    bytesize=p.bytesize,
-                    parity=p.parity,
-                    stopbits=p.stopbits,
-                    timeout=self.config.attempt_timeout_s,
-                    write_timeout=self.config.call_budget_s,
-                )
-            except (serial.SerialException, OSError, ValueError) as exc:
-                raise HardwareError(f"cannot open gripper port {self.port!r}: {exc}") from exc
-            self._owns_serial = True
-        else:
-            self._serial = self.port
-            self._owns_serial = False
-            if not self._serial.is_open:
-                self._serial.open()
+        self._serial, self._owns_serial = open_gripper_serial(
+            self.port,
+            self.profile,
+            self.baudrate,
+            self.config.attempt_timeout_s,
+            self.config.call_budget_s,
+        )
         self._port = DeadlinePort(self._serial)
         instrument = minimalmodbus.Instrument(self._port, self.slave_id, minimalmodbus.MODE_RTU)
         instrument.clear_buffers_before_each_transaction = True
@@ -193,9 +179,7 @@ class EG2Gripper(Gripper):
             self._release()
 
     def _release(self) -> None:
-        if self._serial is not None and self._owns_serial:
-            with contextlib.suppress(serial.SerialException, OSError, termios.error):
-                self._serial.close()
+        close_gripper_serial(self._serial, self._owns_serial)
         self._serial = None
         self._port = None
         self._instrument = None

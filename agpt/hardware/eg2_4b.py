@@ -29,7 +29,6 @@ Frames, sums and the reply reader are :mod:`agpt.hardware.eg2_frame`.
 
 from __future__ import annotations
 
-import contextlib
 import termios
 import time
 from collections.abc import Callable
@@ -54,6 +53,7 @@ from agpt.hardware.errors import (
     FramingError,
     HardwareError,
 )
+from agpt.hardware.gripper_port import close_gripper_serial, open_gripper_serial
 from agpt.hardware.profiles import EG2_4B1, FaultInfo, FramedGripperProfile
 
 #: Data bytes of the replies (0x41 and the action replies: public driver; 0x14: inferred).
@@ -133,26 +133,13 @@ class EG2FrameGripper(Gripper):
     def connect(self) -> None:
         if self._serial is not None:
             return
-        p = self.profile
-        if isinstance(self.port, str):
-            try:
-                self._serial = serial.Serial(
-                    port=self.port,
-                    baudrate=self.baudrate,
-                    bytesize=p.bytesize,
-                    parity=p.parity,
-                    stopbits=p.stopbits,
-                    timeout=self.config.attempt_timeout_s,
-                    write_timeout=self.config.call_budget_s,
-                )
-            except (serial.SerialException, OSError, ValueError) as exc:
-                raise HardwareError(f"cannot open gripper port {self.port!r}: {exc}") from exc
-            self._owns_serial = True
-        else:
-            self._serial = self.port
-            self._owns_serial = False
-            if not self._serial.is_open:
-                self._serial.open()
+        self._serial, self._owns_serial = open_gripper_serial(
+            self.port,
+            self.profile,
+            self.baudrate,
+            self.config.attempt_timeout_s,
+            self.config.call_budget_s,
+        )
         try:
             # The device may still be booting: keep trying for the whole connect budget.
             self.last_state = self._read_state(
@@ -174,9 +161,7 @@ class EG2FrameGripper(Gripper):
             self._release()
 
     def _release(self) -> None:
-        if self._serial is not None and self._owns_serial:
-            with contextlib.suppress(serial.SerialException, OSError, termios.error):
-                self._serial.close()
+        close_gripper_serial(self._serial, self._owns_serial)
         self._serial = None
 
     def __enter__(self) -> EG2FrameGripper:

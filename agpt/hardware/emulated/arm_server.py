@@ -18,7 +18,7 @@ from typing import Any
 
 from agpt.hardware.arm_link import format_pose, parse_pose
 from agpt.hardware.base import ArmPose, Pose
-from agpt.hardware.emulated.pty import PtyPair
+from agpt.hardware.emulated.pty import PtyDevice
 
 
 @dataclass(slots=True)
@@ -29,9 +29,11 @@ class ArmServerStats:
     bad_lines: int = 0
 
 
-class ArmLinkServer:
+class ArmLinkServer(PtyDevice):
     """The emulated arm controller; ``path`` is what :class:`~agpt.hardware.arm_link.ArmLink`
     opens."""
+
+    thread_name = "arm-server"
 
     def __init__(
         self,
@@ -51,28 +53,8 @@ class ArmLinkServer:
         self.max_speed_m_s = max_speed_m_s
         self.stats = ArmServerStats()
         self.ack = 0
-        self._pty = PtyPair()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        super().__init__()
         self.silent = False  # stop reporting (a stalled arm controller), for fault tests
-
-    @property
-    def path(self) -> str:
-        return self._pty.path
-
-    def start(self) -> ArmLinkServer:
-        if self._thread is None:
-            self._stop.clear()
-            self._thread = threading.Thread(target=self._run, name="arm-server", daemon=True)
-            self._thread.start()
-        return self
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        self._pty.close()
 
     def _send(self, line: str) -> None:
         self._pty.write((line + "\n").encode("ascii"))

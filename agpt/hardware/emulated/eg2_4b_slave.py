@@ -26,7 +26,6 @@ docs/hardware.md (the EG2-4B device checklist); the 0x10/0x18 difference is not 
 from __future__ import annotations
 
 import struct
-import threading
 import time
 from collections import Counter, deque
 from dataclasses import dataclass
@@ -34,7 +33,7 @@ from dataclasses import dataclass
 from agpt.hardware.base import Gripper, GripperCommand
 from agpt.hardware.eg2_frame import REQUEST_HEADER, Frame, FrameScanner, encode_reply
 from agpt.hardware.emulated.faults import FaultInjector
-from agpt.hardware.emulated.pty import PtyPair
+from agpt.hardware.emulated.pty import PtyDevice
 from agpt.hardware.errors import HardwareError
 from agpt.hardware.profiles import EG2_4B1, FramedGripperProfile
 
@@ -66,8 +65,10 @@ class FrameCommand:
     command: GripperCommand | None = None
 
 
-class EG2FrameSlave:
+class EG2FrameSlave(PtyDevice):
     """The EG2-4B1 protocol served on a pty; ``path`` is what the driver opens."""
+
+    thread_name = "eg2-4b-slave"
 
     def __init__(
         self,
@@ -93,35 +94,9 @@ class EG2FrameSlave:
         self.limits = (profile.units_max, 0)  # (max, min) opening
         self._force_setpoint = 0
         self._scanner = FrameScanner(REQUEST_HEADER)
-        self._pty = PtyPair()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    @property
-    def path(self) -> str:
-        return self._pty.path
+        super().__init__()
 
     # -- lifecycle --
-
-    def start(self) -> EG2FrameSlave:
-        if self._thread is None:
-            self._stop.clear()
-            self._thread = threading.Thread(target=self._run, name="eg2-4b-slave", daemon=True)
-            self._thread.start()
-        return self
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        self._pty.close()
-
-    def __enter__(self) -> EG2FrameSlave:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def power_cycle(self) -> None:
         """What clears a latched fault on this protocol (no clear command is known)."""

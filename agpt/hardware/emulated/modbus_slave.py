@@ -22,14 +22,13 @@ after it reached the pty).
 from __future__ import annotations
 
 import struct
-import threading
 import time
 from collections import Counter, deque
 from dataclasses import dataclass
 
 from agpt.hardware.base import Gripper
 from agpt.hardware.emulated.faults import FaultInjector
-from agpt.hardware.emulated.pty import PtyPair
+from agpt.hardware.emulated.pty import PtyDevice
 from agpt.hardware.errors import HardwareError
 from agpt.hardware.profiles import EG2_4C2, ModbusGripperProfile
 
@@ -98,8 +97,10 @@ class RegisterWrite:
     values: tuple[int, ...]
 
 
-class EG2ModbusSlave:
+class EG2ModbusSlave(PtyDevice):
     """The EG2 register map served on a pty; ``path`` is what the driver opens."""
+
+    thread_name = "eg2-slave"
 
     def __init__(
         self,
@@ -122,67 +123,10 @@ class EG2ModbusSlave:
         self.accesses: Counter[tuple[int, int]] = Counter()
         #: Every accepted write (after validation), time-stamped, newest last (bounded).
         self.write_log: deque[RegisterWrite] = deque(maxlen=100_000)
-        self._pty = PtyPair()
+        super().__init__()
         self._setpoints = [0] * profile.setpoint_count
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._port_request: tuple[str, threading.Event] | None = None
-
-    @property
-    def path(self) -> str:
-        return self._pty.path
-
-    def vanish(self) -> None:
-        """The port goes away (a USB adapter pulled): the host's open port fails with EIO.
-        Done by the emulator's own thread (a descriptor closed under a reading thread could be
-        reused by the next pty)."""
-        self._port_change("vanish")
-
-    def reappear(self) -> str:
-        """The port comes back (plugged in again), as a new pty; returns its path."""
-        self._port_change("reappear")
-        return self._pty.path
-
-    def _port_change(self, what: str) -> None:
-        done = threading.Event()
-        self._port_request = (what, done)
-        if self._thread is None:
-            self._apply_port_request()
-        elif not done.wait(2.0):
-            raise RuntimeError(f"emulator thread did not {what} its port")
-
-    def _apply_port_request(self) -> None:
-        """Called by the emulator's thread between two reads / writes."""
-        request, self._port_request = self._port_request, None
-        if request is None:
-            return
-        what, done = request
-        self._pty.close()
-        if what == "reappear":
-            self._pty = PtyPair()
-        done.set()
 
     # -- lifecycle --
-
-    def start(self) -> EG2ModbusSlave:
-        if self._thread is None:
-            self._stop.clear()
-            self._thread = threading.Thread(target=self._run, name="eg2-slave", daemon=True)
-            self._thread.start()
-        return self
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        self._pty.close()
-
-    def __enter__(self) -> EG2ModbusSlave:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     # -- framing --
 

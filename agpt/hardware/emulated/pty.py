@@ -25,6 +25,7 @@ import select
 import threading
 import tty
 from collections.abc import Callable
+from typing import Self
 
 from agpt.hardware.emulated.faults import FaultInjector
 
@@ -168,3 +169,86 @@ class PtyBridge:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class PtyDevice:
+    """An emulated device on one pty, served by a thread of its own.
+
+    ``path`` is what the driver opens; ``start()`` and ``close()`` (idempotent; also as a context
+    manager) run and join the thread and close the pty. ``vanish()`` / ``reappear()`` pull the
+    port and plug it in again as a new pty; the thread applies them between two reads or writes
+    (:meth:`_apply_port_request`), so only a device whose ``_run`` calls that supports them
+    while running. A subclass calls ``super().__init__()``, names its thread and implements
+    ``_run``; ``_wake`` wakes a thread that waits for something other than its port.
+    """
+
+    thread_name = "pty-device"
+
+    def __init__(self) -> None:
+        self._pty = PtyPair()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._port_request: tuple[str, threading.Event] | None = None
+
+    @property
+    def path(self) -> str:
+        return self._pty.path
+
+    def vanish(self) -> None:
+        """The port goes away (a USB adapter pulled): the host's open port fails with EIO.
+        Done by the emulator's own thread (a descriptor closed under a reading thread could be
+        reused by the next pty)."""
+        self._port_change("vanish")
+
+    def reappear(self) -> str:
+        """The port comes back (plugged in again), as a new pty; returns its path."""
+        self._port_change("reappear")
+        return self._pty.path
+
+    def _port_change(self, what: str) -> None:
+        done = threading.Event()
+        self._port_request = (what, done)
+        if self._thread is None:
+            self._apply_port_request()
+        elif not done.wait(2.0):
+            raise RuntimeError(f"emulator thread did not {what} its port")
+
+    def _apply_port_request(self) -> None:
+        """Called by the emulator's thread between two reads / writes."""
+        request, self._port_request = self._port_request, None
+        if request is None:
+            return
+        what, done = request
+        self._pty.close()
+        if what == "reappear":
+            self._pty = PtyPair()
+        done.set()
+
+    # -- lifecycle --
+
+    def start(self) -> Self:
+        if self._thread is None:
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._run, name=self.thread_name, daemon=True)
+            self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        self._wake()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        self._pty.close()
+
+    def __enter__(self) -> Self:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _wake(self) -> None:
+        """Wake the thread from a wait of its own (close() calls it after setting the stop)."""
+
+    def _run(self) -> None:
+        raise NotImplementedError

@@ -19,7 +19,6 @@ Two ways to clock it:
 from __future__ import annotations
 
 import queue
-import threading
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -28,7 +27,7 @@ import numpy.typing as npt
 
 from agpt.hardware.base import TactileSensor
 from agpt.hardware.emulated.faults import FaultInjector
-from agpt.hardware.emulated.pty import PtyPair
+from agpt.hardware.emulated.pty import PtyDevice
 from agpt.hardware.tactile import DEFAULT_FORMAT, FrameFormat, encode_frame
 
 
@@ -41,9 +40,11 @@ class BoardStats:
     frames_pushed: int = 0  # frames handed in by push() (clocked by the sampler)
 
 
-class TactileBoardEmulator:
+class TactileBoardEmulator(PtyDevice):
     """Streams frames on a pty; ``path`` is what the driver opens. ``source=None``: the frames
     come from :meth:`push` (see the module docstring)."""
+
+    thread_name = "tactile-board"
 
     def __init__(
         self,
@@ -60,10 +61,7 @@ class TactileBoardEmulator:
         self.injector = injector
         self.stats = BoardStats()
         self.seq = first_seq & 0xFFFF  # next sequence number to send
-        self._pty = PtyPair()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-        self._port_request: tuple[str, threading.Event] | None = None
+        super().__init__()
         self._t0 = time.monotonic()
         self._pushed: queue.SimpleQueue[tuple[npt.NDArray[Any], int] | None] = queue.SimpleQueue()
 
@@ -78,65 +76,13 @@ class TactileBoardEmulator:
         self.stats.frames_pushed += 1
         self._pushed.put((counts, int(t_us)))
 
-    @property
-    def path(self) -> str:
-        return self._pty.path
-
-    def vanish(self) -> None:
-        """The port goes away (a USB adapter pulled): the host's open port fails with EIO.
-        Done by the emulator's own thread (a descriptor closed under a reading thread could be
-        reused by the next pty)."""
-        self._port_change("vanish")
-
-    def reappear(self) -> str:
-        """The port comes back (plugged in again), as a new pty; returns its path."""
-        self._port_change("reappear")
-        return self._pty.path
-
-    def _port_change(self, what: str) -> None:
-        done = threading.Event()
-        self._port_request = (what, done)
-        if self._thread is None:
-            self._apply_port_request()
-        elif not done.wait(2.0):
-            raise RuntimeError(f"emulator thread did not {what} its port")
-
-    def _apply_port_request(self) -> None:
-        """Called by the emulator's thread between two reads / writes."""
-        request, self._port_request = self._port_request, None
-        if request is None:
-            return
-        what, done = request
-        self._pty.close()
-        if what == "reappear":
-            self._pty = PtyPair()
-        done.set()
+    def _wake(self) -> None:
+        self._pushed.put(None)  # wakes a thread waiting for a pushed frame
 
     @property
     def bytes_dropped(self) -> int:
         """Bytes lost because nobody read the port (the pty buffer was full)."""
         return self._pty.bytes_dropped
-
-    def start(self) -> TactileBoardEmulator:
-        if self._thread is None:
-            self._stop.clear()
-            self._thread = threading.Thread(target=self._run, name="tactile-board", daemon=True)
-            self._thread.start()
-        return self
-
-    def close(self) -> None:
-        self._stop.set()
-        self._pushed.put(None)  # wakes a thread waiting for a pushed frame
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        self._pty.close()
-
-    def __enter__(self) -> TactileBoardEmulator:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     def _run(self) -> None:
         if self.source is None:

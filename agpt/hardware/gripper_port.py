@@ -1,13 +1,57 @@
-"""The serial port the EG2 Modbus driver talks through: reads that end at a deadline.
+"""The serial port a gripper driver talks through.
 
+:func:`open_gripper_serial` / :func:`close_gripper_serial` open a port with the profile's serial
+settings (or take the caller's serial-like object) and close it again, for both EG2 drivers.
 minimalmodbus accepts any object with ``open/close/read/write/is_open`` as its port;
-:class:`DeadlinePort` is the one :class:`agpt.hardware.eg2.EG2Gripper` gives it.
+:class:`DeadlinePort` is the one :class:`agpt.hardware.eg2.EG2Gripper` gives it: reads that end
+at a deadline.
 """
 
 from __future__ import annotations
 
+import contextlib
+import termios
 import time
 from typing import Any
+
+import serial
+
+from agpt.hardware.errors import HardwareError
+from agpt.hardware.profiles import GripperProfile
+
+
+def open_gripper_serial(
+    port: Any, profile: GripperProfile, baudrate: int, timeout_s: float, write_timeout_s: float
+) -> tuple[Any, bool]:
+    """The gripper's serial port, and whether the driver owns it.
+
+    A path is opened with the profile's serial settings (owned: the driver closes it); a
+    serial-like object is the caller's (opened if it is closed, never closed by the driver).
+    """
+    if isinstance(port, str):
+        try:
+            ser = serial.Serial(
+                port=port,
+                baudrate=baudrate,
+                bytesize=profile.bytesize,
+                parity=profile.parity,
+                stopbits=profile.stopbits,
+                timeout=timeout_s,
+                write_timeout=write_timeout_s,
+            )
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise HardwareError(f"cannot open gripper port {port!r}: {exc}") from exc
+        return ser, True
+    if not port.is_open:
+        port.open()
+    return port, False
+
+
+def close_gripper_serial(ser: Any, owned: bool) -> None:
+    """Close a port :func:`open_gripper_serial` opened (the caller's own port stays open)."""
+    if ser is not None and owned:
+        with contextlib.suppress(serial.SerialException, OSError, termios.error):
+            ser.close()
 
 
 class DeadlinePort:
