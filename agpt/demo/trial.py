@@ -40,6 +40,7 @@ from agpt.demo.labels import Mark, label_table, runs, segments_from_marks
 from agpt.hardware.base import GripperCommand
 from agpt.sim.catalog import MAX_GRIP_WIDTH_MM, ObjectSpec, resolve_objects
 from agpt.sim.disturbances import Disturbance, Pour, Push
+from agpt.sim.lift import LiftProgram
 from agpt.sim.world import SimWorld
 
 OPERATORS = ("expert", "careless")
@@ -143,6 +144,7 @@ def run_trial(
     last = GripperCommand(opening=1000, speed=0, force=0)  # nothing sent yet
     contact_frame: int | None = None
     drop_frame: int | None = None
+    lift = LiftProgram(world, spec.lift_mm, spec.lift_speed_mm_s)
     lift_frame: int | None = None
     lifted = False
     hold_frame: int | None = None
@@ -161,13 +163,11 @@ def run_trial(
         # The protocol around the operator: lift once the grasp is judged stable, then one
         # disturbance after a short hold (the times depend on the operator, so the disturbance
         # is added to the world when it is due rather than fixed in advance).
-        if op.phase == "hold" and lift_frame is None:
-            world.arm.move_to(
-                world.grasp_pose((0.0, 0.0, spec.lift_mm)), spec.lift_speed_mm_s / 1e3
-            )
+        step = lift.step(ready=op.phase == "hold", holding=op.phase == "lift")
+        if step == "lift":
             lift_frame = frame_i
             op.phase = "lift"
-        elif op.phase == "lift" and not world.arm.is_moving():
+        elif step == "lifted":
             op.phase = "hold"
             lifted = True
             hold_frame = frame_i

@@ -14,7 +14,8 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from agpt.hardware.base import Pose
-from agpt.rigs.config import PHASES, RigConfig
+from agpt.rigs.config import RigConfig
+from agpt.sim.lift import LiftProgram
 
 if TYPE_CHECKING:
     from agpt.sim.world import SimWorld
@@ -30,7 +31,8 @@ class ArmProgram:
         self.world = world
         self.config = config
         self._event = event
-        self.phase = PHASES[0]
+        #: The lift and its phases (agpt.sim.lift, as a simulated trial lifts).
+        self.lift = LiftProgram(world, config.lift_mm, config.lift_speed_mm_s)
         self.lifted_at_s: float | None = None  # time.monotonic() when the lift arrived
         #: Simulator truth: the heaviest mass carried intact since the lift (as the controller's
         #: summary counts it on the simulator path).
@@ -38,6 +40,11 @@ class ArmProgram:
         self._steady_since: float | None = None
         self._steady_lo = 0
         self._steady_hi = 0
+
+    @property
+    def phase(self) -> str:
+        """``"grasp"``, then ``"lifting"``, then ``"lifted"``."""
+        return self.lift.phase
 
     def on_frame(self) -> None:
         """After every frame (lock held): play the program, keep the held mass."""
@@ -60,40 +67,45 @@ class ArmProgram:
         z = float(target.position_m[2])
         self._event("arm", f"target z {1000 * (z - grasp_z):+.1f} mm at {1000 * speed_m_s:g} mm/s")
         if self.phase == "grasp" and z > grasp_z + 0.005:
-            self.phase = "lifting"
+            self.lift.phase = "lifting"  # the host's lift: the program only waits for it
             self._event("lift", f"the host lifts the arm {1000 * (z - grasp_z):g} mm")
 
     def _step(self) -> None:
         """Lift once the squeeze is steady; disturb once the lift has arrived."""
         cfg = self.config
-        w = self.world
-        if self.phase == "grasp" and cfg.arm == "program":
-            truth = w.truth()
-            if min(truth.normal_force_n) < cfg.steady_force_n:
-                self._steady_since = None
-                return
-            opening = w.gripper.read_state().opening
-            if self._steady_since is None:
-                self._steady_since, self._steady_lo, self._steady_hi = w.t_s, opening, opening
-                return
-            lo, hi = min(self._steady_lo, opening), max(self._steady_hi, opening)
-            if hi - lo > cfg.steady_opening_tol:
-                self._steady_since, self._steady_lo, self._steady_hi = w.t_s, opening, opening
-                return
-            self._steady_lo, self._steady_hi = lo, hi
-            if w.t_s - self._steady_since >= cfg.steady_s:
-                w.arm.move_to(w.grasp_pose((0.0, 0.0, cfg.lift_mm)), cfg.lift_speed_mm_s / 1000.0)
-                self.phase = "lifting"
-                self._event(
-                    "lift",
-                    f"squeeze steady for {cfg.steady_s:g} s at opening {lo}..{hi}: lifting "
-                    f"{cfg.lift_mm:g} mm at {cfg.lift_speed_mm_s:g} mm/s",
-                )
-        elif self.phase == "lifting" and not w.arm.is_moving():
-            self.phase = "lifted"
+        ready = self.lift.phase == "grasp" and cfg.arm == "program" and self._squeeze_steady()
+        step = self.lift.step(ready)
+        if step == "lift":
+            self._event(
+                "lift",
+                f"squeeze steady for {cfg.steady_s:g} s at opening "
+                f"{self._steady_lo}..{self._steady_hi}: lifting "
+                f"{cfg.lift_mm:g} mm at {cfg.lift_speed_mm_s:g} mm/s",
+            )
+        elif step == "lifted":
             self.lifted_at_s = time.monotonic()
             self._event("lifted", f"arm {cfg.lift_mm:g} mm up")
             self._start_disturbances()
+
+    def _squeeze_steady(self) -> bool:
+        """Both pads squeeze the object (simulator truth) with the opening steady, for
+        ``steady_s``."""
+        cfg = self.config
+        w = self.world
+        truth = w.truth()
+        if min(truth.normal_force_n) < cfg.steady_force_n:
+            self._steady_since = None
+            return False
+        opening = w.gripper.read_state().opening
+        if self._steady_since is None:
+            self._steady_since, self._steady_lo, self._steady_hi = w.t_s, opening, opening
+            return False
+        lo, hi = min(self._steady_lo, opening), max(self._steady_hi, opening)
+        if hi - lo > cfg.steady_opening_tol:
+            self._steady_since, self._steady_lo, self._steady_hi = w.t_s, opening, opening
+            return False
+        self._steady_lo, self._steady_hi = lo, hi
+        return w.t_s - self._steady_since >= cfg.steady_s
 
     def _start_disturbances(self) -> None:
         from agpt.sim.disturbances import Pour, Push
