@@ -22,7 +22,7 @@ import os
 import sys
 from pathlib import Path
 
-from agpt.demo.build import summary_lines
+from agpt.cli.dataset import summary_lines
 from agpt.demo.datasets import SETS, DatasetConfig, DatasetError, build_datasets
 from agpt.executors import ExecutorError, add_executor_args, make_executor
 from agpt.progress import JobProgress

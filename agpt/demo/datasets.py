@@ -4,7 +4,7 @@ One builder (:class:`DatasetBuilder`) cuts the sets from episodes and their *mar
 (:mod:`agpt.demo.labels`: the one labelling code path). It is fed two ways:
 
 * :func:`~agpt.demo.from_logs.build_from_logs` -- ``agpt-dataset build --logs DIR... --out DIR``
-  (:mod:`agpt.demo.build`): run logs of teleoperated demonstrations, on hardware or on the
+  (:mod:`agpt.cli.dataset`): run logs of teleoperated demonstrations, on hardware or on the
   simulator, or of scripted trials; every episode's marks are in its ``meta.json`` entry.
 * :func:`build_datasets` -- ``tools/make_datasets.py``: the simulated protocol (paper §III-B:
   1200 trials on the 12 training objects, varied over grip height, size/curvature and the

@@ -18,9 +18,9 @@ import pytest
 
 pytest.importorskip("mujoco")
 
+from agpt.cli.dataset import main as dataset_main
 from agpt.data.reader import read_log
 from agpt.data.recorder import RunRecorder
-from agpt.demo.build import main as dataset_main
 from agpt.demo.datasets import SETS, DatasetConfig, make_protocol
 from agpt.demo.trial import record_trial, run_trial
 from agpt.sim.catalog import load_builtin_objects

@@ -206,7 +206,7 @@ def test_demonstrations_are_marked_with_their_ticks(lab: dict[str, Any]) -> None
 def built(lab: dict[str, Any]) -> dict[str, Any]:
     out = lab["tmp"] / "data"
     proc = subprocess.run(
-        [sys.executable, "-m", "agpt.demo.build", "build", "--logs", str(lab["logs"]),
+        [sys.executable, "-m", "agpt.cli.dataset", "build", "--logs", str(lab["logs"]),
          "--out", str(out)],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip

@@ -86,7 +86,7 @@ def test_marks_undo_and_the_next_demonstration(tmp_path: Path) -> None:
     next demonstration (a new episode); agpt-dataset build reads the marks."""
     import json
 
-    from agpt.demo.build import main as dataset_main
+    from agpt.cli.dataset import main as dataset_main
 
     out = tmp_path / "demo"
     master, slave = os.openpty()
