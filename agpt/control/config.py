@@ -74,6 +74,13 @@ class ControllerConfig:
     load_shift_min_mm: float = _f(0.1, 1e-4, 10.0, "load shift below this is noise (ratio)")
     slip_boost: float = _f(0.35, 0.0, 10.0, "grip/load ratio and floor rise per slip")
     lift_boost: float = _f(0.25, 0.0, 10.0, "the lift adds this fraction to the initial grasp")
+    # The lift's probe for the least force (agpt.control.grip.GripLaw.start): the grip eases
+    # from the initial grasp's force while the load comes on, and settles a margin above the
+    # force at which the skin shows the first slip. 0 = no probe (the lift_boost lift). Off by
+    # default: it brings the initial grasp to 1.2-1.5x the minimum, but from that margin the
+    # slip reflex does not catch a 0.15 s tug of 2 W (docs/controller.md, "Lift").
+    lift_probe_rate: float = _f(0.0, 0.0, 100.0, "the lift eases the grip this fraction/s ...")
+    probe_margin: float = _f(0.25, 0.0, 10.0, "... and holds this fraction over the slip's force")
     # The dforce_n policy trained on the shipped demonstrations predicts no better than zero
     # (docs/training/report.md) and, followed upwards, ratcheted the grip into a crush; the law's
     # own rise (adapt_gain) drives ADAPT unless this is set.

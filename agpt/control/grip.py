@@ -75,25 +75,48 @@ class GripLaw:
         self._last_slip_t_s: float | None = None
         self._last_slip_n = 0.0
         self._relax_after = self.cfg.ticks(self.cfg.relax_after_s)
+        self.probing = False  # the lift's probe for the least force is on
+        self.probe_slip_n = 0.0  # the force the probe's slip came at (0: none yet)
 
     def start(self, force_n: float) -> None:
-        """Real-time. The lift: the initial grasp's force plus ``lift_boost`` (people's grip
-        leads the load while lifting and eases once it is held; Johansson & Westling 1984),
-        no load coupling yet."""
+        """Real-time. The lift. With ``lift_probe_rate`` > 0 the grip starts from the force the
+        initial grasp reached and eases (that fraction per second) while the load comes onto
+        the pads, until the skin shows the first slip: that force is what the object needs,
+        and the grip settles ``probe_margin`` above it (:meth:`slip`). People lift the same
+        way: the grip rises with the load from a light touch, a little above the slip ratio
+        (Johansson & Westling 1984). Without the probe: the initial grasp's force plus
+        ``lift_boost``. No load coupling yet."""
+        c = self.cfg
         self.active = True
-        f = min(max(force_n * (1.0 + self.cfg.lift_boost), self.cfg.grip_min_n), self.cap_n)
+        self.probing = c.lift_probe_rate > 0.0
+        boost = 0.0 if self.probing else c.lift_boost
+        f = min(max(force_n * (1.0 + boost), c.grip_min_n), self.cap_n)
         self.level_n = self.floor_n = self.force_n = f
+        if self.probing:
+            self.floor_n = c.grip_min_n
         self.ratio_n_per_mm = self.ratio_floor_n_per_mm = 0.0
 
     def couple(self, force_n: float, shift_mm: float) -> None:
         """Real-time. The first hold: the present grip and load shift fix the grip/load ratio;
-        the level may ease down to ``relax_floor`` of it."""
+        the level may ease down to ``relax_floor`` of it. While the probe is on, the level is
+        the probe's (the force reading lags the easing set-point)."""
         c = self.cfg
         self.coupled = True
-        self.level_n = min(max(self.level_n, force_n, c.grip_min_n), self.cap_n)
+        if not self.probing:
+            self.level_n = max(self.level_n, force_n)
+        self.level_n = min(max(self.level_n, c.grip_min_n), self.cap_n)
         self.ratio_n_per_mm = self.level_n / max(shift_mm, c.load_shift_min_mm)
         self.floor_n = max(c.relax_floor * self.level_n, c.grip_min_n)
+        if self.probing:
+            self.floor_n = c.grip_min_n
         self.ratio_floor_n_per_mm = c.relax_floor * self.ratio_n_per_mm
+
+    def stop_probe(self) -> None:
+        """Real-time. The probe ends where it is (ADAPT, or the floor reached): what the grip
+        holds now is the least it has been shown to hold."""
+        if self.probing:
+            self.probing = False
+            self.floor_n = max(self.floor_n, min(self.level_n, self.cap_n))
 
     def slip(
         self,
@@ -112,6 +135,23 @@ class GripLaw:
         steady load needs only the ordinary step. ``continuing``: the same slip still shaking
         the skin after the step; only the transient may grow."""
         c = self.cfg
+        if self.probing:
+            # The probe's slip: the force that slipped is what the object needs now; settle
+            # probe_margin above it (a slow ease finds the slip ratio, not a disturbance's
+            # peak, so the ordinary step's margin is not needed).
+            self.probing = False
+            slipped = max(force_n, c.grip_min_n)
+            self.probe_slip_n = slipped
+            self.level_n = self.floor_n = min(slipped * (1.0 + c.probe_margin), self.cap_n)
+            self.ratio_n_per_mm = self.level_n / max(shift_mm, c.load_shift_min_mm)
+            self.ratio_floor_n_per_mm = self.ratio_n_per_mm
+            self._jump(self.level_n)
+            self._last_slip_t_s, self._last_slip_n = t_s, slipped
+            self.slips += 1
+            self._quiet_ticks = 0
+            self._knee_hold = c.ticks(c.slip_blank_s)
+            self._may_relax = False
+            return
         if continuing:
             self._knee_hold = c.ticks(c.slip_blank_s)
             base = self.level_n / (1.0 + c.slip_boost)
@@ -166,6 +206,7 @@ class GripLaw:
 
     def enter_adapt(self) -> None:
         """Real-time. ADAPT begins: its rise is bounded from the level it starts at."""
+        self.stop_probe()
         self._adapt_entry_n = max(self.level_n, self.cfg.grip_min_n)
 
     def tighten(self) -> None:
@@ -198,6 +239,14 @@ class GripLaw:
         ``still``: the skin shows no slip this tick; a violent slip's transient fades."""
         c = self.cfg
         self._watch_knee(opening, force_n)
+        if self.probing:
+            # The set-point itself eases (the level leads it by one tick), so the slip comes at
+            # a force the gripper was asked for, not at one the level ran ahead to.
+            ease = 1.0 - c.lift_probe_rate * c.period_s
+            self.level_n = max(self.force_n * ease, c.grip_min_n)
+            self.ratio_n_per_mm *= ease
+            if self.force_n <= c.grip_min_n:
+                self.stop_probe()
         self._quiet_ticks = self._quiet_ticks + 1 if relax and self._may_relax else 0
         if self._quiet_ticks > self._relax_after:
             # Ease the level and the grip/load ratio together, so that a steady load eases too.

@@ -12,12 +12,14 @@ docs/evaluation.md.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime as dt
 import hashlib
 import os
 import shlex
 import sys
 import time
+import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -104,6 +106,7 @@ def build_plan(
     pour_rate_g_s: float,
     models_dir: str,
     servo: SlipServoParams,
+    he_agpt_config: tuple[tuple[str, Any], ...] = (),
 ) -> list[RunSpec]:
     specs: list[RunSpec] = []
     for obj in objects.values():
@@ -129,7 +132,36 @@ def build_plan(
                         specs.append(
                             suite_spec(case, obj, c, seed, models_dir=models_dir, servo=servo)
                         )
+    if he_agpt_config:
+        specs = [
+            dataclasses.replace(s, he_agpt_config=he_agpt_config)
+            if s.controller == "he_agpt"
+            else s
+            for s in specs
+        ]
     return specs
+
+
+def parse_overrides(items: Sequence[str]) -> tuple[tuple[str, Any], ...]:
+    """``--set NAME=VALUE`` items as validated ControllerConfig changes (the value is read as
+    TOML: 1.5, true, "open")."""
+    from agpt.control.config import ConfigError, config_fields, parse_config
+
+    raw: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name.strip():
+            raise EvalError(f"--set {item!r}: expected NAME=VALUE (a controller config field)")
+        try:
+            raw[name.strip()] = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            raw[name.strip()] = text.strip()  # a bare word: a string field's value
+    try:
+        cfg = parse_config(raw, "--set")
+    except ConfigError as exc:
+        raise EvalError(str(exc)) from exc
+    fields = config_fields()
+    return tuple((name, getattr(cfg, name)) for name in raw if name in fields)
 
 
 def pick_typical(
@@ -252,6 +284,7 @@ def _evaluate_on(
             if models_dir.resolve() == MODELS_DIR.resolve()
             else str(models_dir.resolve()),
             servo=servo,
+            he_agpt_config=parse_overrides(args.set or []),
         )
     except ValueError as exc:
         raise EvalError(str(exc)) from exc
@@ -284,6 +317,7 @@ def _evaluate_on(
         "models_dir": str(models_dir),
         "placeholder_models": any(m["placeholder"] for m in models.values()),
         "servo": servo.as_dict(),
+        "he_agpt_config": dict(parse_overrides(args.set or [])),
         "servo_source": source,
         "tuning": tuning,
         "wall_s": time.perf_counter() - t0,
@@ -323,6 +357,13 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--train-objects", default="train", help="catalog for --tune (training only)")
     p.add_argument("--out", default=str(DEFAULT_OUT), help="report directory (./report)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or per-run lines")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="NAME=VALUE",
+        help="he-AGPT's controller config field changed from its default (repeatable), e.g. "
+        "--set lift_probe_rate=1.5; the baselines keep theirs",
+    )
     add_executor_args(p)
 
 

@@ -113,6 +113,9 @@ class RunSpec:
     #: holdable (at most 2 mu F_cap).
     peak_load_n: float = 0.0
     below_limit: bool = True
+    #: he-AGPT only: ControllerConfig fields changed from their defaults (``agpt-eval run --set``),
+    #: as (name, value) pairs; the baselines keep their fixed definitions.
+    he_agpt_config: tuple[tuple[str, Any], ...] = ()
 
     @property
     def pour(self) -> bool:
@@ -262,6 +265,8 @@ def _run_controller(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
         # Without adaptation the hold keeps the initial grasp (the paper's "without").
         grip_mode="force" if spec.controller == "he_agpt" else "opening",
     )
+    if spec.controller == "he_agpt" and spec.he_agpt_config:
+        cfg = cfg.replace(**dict(spec.he_agpt_config))
     max_ticks = int(spec.max_duration_s * cfg.rate_hz) + 16
     ctrl: Controller
     if spec.controller == "slip_servo":

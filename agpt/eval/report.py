@@ -641,6 +641,9 @@ def render_markdown(data: dict[str, Any]) -> str:
         f"- slip servo: slip_threshold {meta['servo']['slip_threshold']}, hold_gain_units "
         f"{meta['servo']['hold_gain_units']} ({meta['servo_source']})",
     ]
+    if meta.get("he_agpt_config"):
+        changed = ", ".join(f"{k} = {v}" for k, v in meta["he_agpt_config"].items())
+        lines.append(f"- he-AGPT's controller config changed from the shipped defaults: {changed}")
     unstable = [r for r in data.get("runs", []) if r.get("sim_unstable_t_s") is not None]
     if unstable:
         after = sum(

@@ -228,3 +228,47 @@ def test_a_force_creeping_past_the_estimate_does_not_carry_the_cap() -> None:
         force += FLAT.knee_step_n * 1.5
         law.update(_wall_opening(min(force, 2.29), 2.3, 1.8), force, 0.0)
     assert law.cap_n <= cap + 1e-12
+
+
+#: A probe slow enough that the set-point follows it below the fall rate limit.
+PROBE = CFG.replace(lift_probe_rate=0.5, probe_margin=0.25)
+
+
+def test_the_lift_probe_eases_until_the_first_slip_then_holds_a_margin_over_it() -> None:
+    law = GripLaw(PROBE, 20.0)
+    law.start(1.0)
+    assert law.probing and law.force_n == pytest.approx(1.0)  # no lift boost with the probe
+    f = _run(law, 80, 800.0, 1.0, 0.0)  # half a second at 0.5 / s: e^-0.25 of the start
+    assert f == pytest.approx(math.exp(-0.25), rel=0.02)
+    law.slip(f, 0.05, 0.5)  # the skin shows the slip at the force the probe reached
+    assert not law.probing and law.probe_slip_n == pytest.approx(f)
+    held = f * (1.0 + PROBE.probe_margin)
+    assert law.force_n == pytest.approx(held)  # at once, not at the rise rate limit
+    # The found level holds: a stable hold does not ease below it.
+    law.couple(held, 0.05)
+    assert _run(law, 800, 800.0, held, 0.05) == pytest.approx(held)
+
+
+def test_the_lift_probe_stops_at_the_least_grip() -> None:
+    law = GripLaw(PROBE, 20.0)
+    law.start(1.0)
+    _run(law, 800, 800.0, 1.0, 0.0)  # no slip: down to grip_min_n, and no further
+    assert not law.probing and law.force_n == pytest.approx(PROBE.grip_min_n)
+    assert law.floor_n == pytest.approx(PROBE.grip_min_n)
+
+
+def test_adapt_ends_the_probe_where_it_is() -> None:
+    law = GripLaw(PROBE, 20.0)
+    law.start(1.0)
+    f = _run(law, 40, 800.0, 1.0, 0.0)
+    law.couple(f, 0.05)
+    law.enter_adapt()  # the estimator calls the grasp unstable before the skin shows a slip
+    assert not law.probing and law.floor_n == pytest.approx(law.level_n)
+    assert _run(law, 80, 800.0, f, 0.05) >= f - 1e-9  # no more easing
+
+
+def test_without_the_probe_the_shipped_lift_is_unchanged() -> None:
+    assert CFG.lift_probe_rate == 0.0
+    law = GripLaw(CFG, 20.0)
+    law.start(1.0)
+    assert not law.probing

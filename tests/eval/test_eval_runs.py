@@ -3,6 +3,7 @@ are: no assertion on quality), custom catalogs, clear errors on bad ones."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -170,3 +171,45 @@ def test_the_truth_bound_runs_the_expert_without_its_human_limits() -> None:
     r = run_spec(pour_spec(obj, "truth_bound", 0, rate_g_s=60.0, full_hold_s=0.3))
     assert r["controller"] == "truth_bound" and r["outcome"] == "held"
     assert r["expert_delay_s"] == 0.0 and TRUTH_BOUND.margin == (1.1, 1.1)
+
+
+def test_set_changes_he_agpt_config_only_and_is_validated() -> None:
+    from agpt.eval.slip_servo import SlipServoParams
+
+    changes = cli.parse_overrides(["lift_probe_rate=1.5", "on_fault=open", "adapt=false"])
+    assert changes == (("lift_probe_rate", 1.5), ("on_fault", "open"), ("adapt", False))
+    objects = {"ink": load_builtin_objects("test")["ink"]}
+    specs = cli.build_plan(
+        objects,
+        controllers=["he_agpt", "no_adapt"],
+        seeds=1,
+        suite_seeds=0,
+        cases=None,
+        pour_rate_g_s=25.0,
+        models_dir="",
+        servo=SlipServoParams(),
+        he_agpt_config=changes[:1],
+    )
+    by = {s.controller: s for s in specs}
+    assert by["he_agpt"].he_agpt_config == (("lift_probe_rate", 1.5),)
+    assert by["no_adapt"].he_agpt_config == ()  # a baseline keeps its definition
+    for bad, says in (
+        ("no_such_field=1", "unknown field 'controller.no_such_field'"),
+        ("lift_probe_rate=fast", "expected a number"),
+        ("lift_probe_rate=-1", "outside the allowed range"),
+        ("lift_probe_rate", "expected NAME=VALUE"),
+    ):
+        with pytest.raises(cli.EvalError, match=says):
+            cli.parse_overrides([bad])
+
+
+def test_a_set_field_reaches_the_he_agpt_controller() -> None:
+    obj = load_builtin_objects("test")["perfume"]
+    spec = pour_spec(obj, "he_agpt", 0, rate_g_s=60.0, full_hold_s=0.3)
+    plain = run_spec(spec)
+    probed = run_spec(
+        dataclasses.replace(spec, he_agpt_config=(("lift_probe_rate", 1.5), ("probe_margin", 0.3)))
+    )
+    assert plain["outcome"] == probed["outcome"] == "held"
+    # The probe brings the first hold down from the touch plus the lift's boost.
+    assert probed["initial_force_ratio"] < plain["initial_force_ratio"]
