@@ -44,6 +44,8 @@ from agpt.hardware.tactile import Calibration
 _MOVING = frozenset({GripperStatus.CLOSING, GripperStatus.OPENING})
 _HOLDING = frozenset({State.LIFT, State.HOLD, State.ADAPT})
 _CARRYING = frozenset({State.HOLD, State.ADAPT})  # lifted: the pads should carry the weight
+#: The fingers close on the object: a state some milliseconds old lags the opening by whole units.
+_CLOSING_IN = frozenset({State.CLOSING, State.INITIAL_GRASP})
 
 
 @dataclass
@@ -185,6 +187,7 @@ class Controller:
         self._arm_version = 0
         self._held_once = False
         self._grip_force_n = 0.0  # the gripper's force reading this tick
+        self._read_opening = -1.0  # the opening as the gripper reported it last tick
         self._adapt_entry_force_n = 0.0  # ... when ADAPT was entered
         self.adapt_force_hits = 0  # ticks ADAPT's closing was held back by adapt_force_ratio_max
         self._start_wanted = False
@@ -262,8 +265,9 @@ class Controller:
         if frame is not None and gs is not None:
             if not self.calibrated and fsm.state is State.IDLE:
                 self._calibrate(frame.counts)
-            self.features.update(frame.counts, gs.opening, pose.as_vector(self._pose))
-            fsm.measured_opening = float(gs.opening)
+            opening = self._opening_now(float(gs.opening), be.gripper.state_age_s())
+            self.features.update(frame.counts, opening, pose.as_vector(self._pose))
+            fsm.measured_opening = opening
             self._grip_force_n = float(gs.force_n)
         t2 = clock()
 
@@ -396,6 +400,18 @@ class Controller:
             cb(self)
         self.tick_index += 1
         be.advance(cfg.period_s)
+
+    def _opening_now(self, read: float, age_s: float) -> float:
+        """Real-time. The opening at this tick from a state ``age_s`` old: while the fingers
+        close on the object, the read plus its velocity (the last two reads) times the age.
+        A serial gripper's state is part of a round trip old (about 5 ms at 115200 baud), which
+        at the closing speeds is a unit or two; the initial grasp is decided from the opening
+        at contact, where one unit is about a tenth of a light bottle's grip. Still fingers
+        (and the simulator, whose state has no age) read as they are."""
+        prev, self._read_opening = self._read_opening, read
+        if age_s <= 0.0 or prev < 0.0 or self.fsm.state not in _CLOSING_IN:
+            return read
+        return read + (read - prev) / self.cfg.period_s * age_s
 
     @property
     def slip_stat(self) -> float:

@@ -42,6 +42,7 @@ class SkinSlip:
         self._blank = 0
         self._own_stat = 0.0  # the statistic the grip's own last step could explain
         self._still_left = -1  # still ticks left before the re-anchoring
+        self._last_shift = 0.0  # the load shift the previous tick
 
     def calibrate(self, cal: Calibration) -> None:
         """Frame-to-frame variance of an unloaded taxel: twice its variance (median over the
@@ -57,7 +58,7 @@ class SkinSlip:
         four times what that step alone gives counts, so a slip that goes on is caught again.
         ``reanchor`` is set on the tick the skin has been still for ``slip_blank_s`` after a
         slip: the object slid in the fingers, and the load estimate should carry on from
-        ``shift_at_slip``."""
+        ``shift_at_slip``, the shift on the tick before the slip."""
         cfg = self.cfg
         self.event = False
         self.reanchor = False
@@ -82,13 +83,17 @@ class SkinSlip:
             self._latch = cfg.unstable_ticks
             self.continuing = self._still_left > 0
             if not self.continuing:
-                self.shift_at_slip = shift_mm
+                # The previous tick's: on the slip's own tick the pads' centroids already jump
+                # with the object (or a pad loses contact for a frame), and an offset taken
+                # from that would stay in the load estimate after the re-anchoring.
+                self.shift_at_slip = self._last_shift
             self._still_left = cfg.ticks(cfg.slip_blank_s)
         elif self._still_left > 0 and self.stat < cfg.slip_stat:
             self._still_left -= 1
             if self._still_left == 0:
                 self.reanchor = True
                 self._still_left = -1
+        self._last_shift = shift_mm
         if self._latch > 0:
             self._latch -= 1
             return True

@@ -145,6 +145,12 @@ class Gripper(abc.ABC):
     def clear_error(self) -> None:
         """Clear a latched device fault."""
 
+    def state_age_s(self) -> float:
+        """How long before the last :meth:`read_state` returned the device sampled that state
+        (s). A serial device's state is at least part of a round trip old by the time it is
+        read; 0 for a device read in the instant (the simulator)."""
+        return 0.0
+
     def opening_to_mm(self, opening: float) -> float:
         """Finger gap in millimetres for an opening in device units."""
         return float(opening) * self.stroke_mm / UNITS_MAX

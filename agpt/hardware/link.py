@@ -170,6 +170,7 @@ class GripperLink(Gripper):
         self._reads_seen = 0  # stats.reads at the previous read_state() call
         self._tick_t: float | None = None  # time.monotonic() of the newest read_state() call
         self._rtt_s = 0.004  # a state read's round trip (moving average of the good ones)
+        self._age_s = 0.0  # the last read_state()'s state age at the device (s)
         self._guard_s = READ_GUARD_S  # adapted (see the module docstring)
         self._read_for: float | None = None  # the tick the scheduled read is for
         self._miss_run = 0
@@ -244,6 +245,8 @@ class GripperLink(Gripper):
             if self._miss_run > st.max_miss_run_ticks:
                 st.max_miss_run_ticks = self._miss_run
         age_ms = (self._clock() - self._state_t) * 1000.0
+        # The device sampled the state about half a round trip before its reply was complete.
+        self._age_s = age_ms / 1000.0 + 0.5 * self._rtt_s
         if age_ms > st.max_age_ms:
             st.max_age_ms = age_ms
         cfg = self.config
@@ -258,6 +261,11 @@ class GripperLink(Gripper):
                 + (f"; last error: {st.last_error})" if st.last_error else ")")
             )
         return state
+
+    def state_age_s(self) -> float:
+        """The last :meth:`read_state`'s state age at the device: the time since its read
+        completed plus half the read's round trip."""
+        return self._age_s
 
     def command(self, opening: int, speed: int, force: int) -> GripperCommand:
         if self.error is not None:

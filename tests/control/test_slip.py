@@ -25,13 +25,15 @@ def test_still_is_about_one_and_a_slide_is_a_slip() -> None:
     still = _frames(rng, 200, 300.0, 0.0)
     stats = []
     for a, b in itertools.pairwise(still):
-        assert not det.update(b, b - a, 1.0, 0.0)
+        assert not det.update(b, b - a, 1.0, 0.1)
         stats.append(det.stat)
         assert not det.event
     # Readout noise over its own variance plus 2 % of the reading: about 1 or below.
     assert 0.3 < float(np.median(stats)) < 1.5
     slide = _frames(rng, 3, 300.0, 0.2)  # 20 % of the reading: a fast slide's vibration
-    assert det.update(slide[1], slide[1] - slide[0], 1.0, 0.1)
+    # On the slip's own tick the centroids jump with the object: the load shift to carry on
+    # from is the one before it.
+    assert det.update(slide[1], slide[1] - slide[0], 1.0, 0.5)
     assert det.event and not det.continuing and det.shift_at_slip == 0.1
     assert det.severity() == 1.0  # the first tick of a slip takes the ordinary step
 
@@ -52,11 +54,11 @@ def test_the_grips_own_step_is_not_a_slip_but_a_slide_through_it_is() -> None:
 def test_the_skin_still_again_reanchors_the_load_once() -> None:
     det = SkinSlip(CFG, 32)
     s = np.full(32, 300.0)
-    det.update(s, np.zeros(32), 1.0, 0.0)  # the grip's set-point is first seen (a blank)
+    det.update(s, np.zeros(32), 1.0, 0.2)  # the grip's set-point is first seen (a blank)
     for _ in range(CFG.ticks(CFG.slip_blank_s)):
-        det.update(s, np.zeros(32), 1.0, 0.0)
+        det.update(s, np.zeros(32), 1.0, 0.2)
     jump = s + 200.0
-    det.update(jump, jump - s, 1.0, 0.2)
+    det.update(jump, jump - s, 1.0, 0.6)  # the slip's tick: the centroid spikes
     assert det.event
     seen = 0
     for _ in range(3 * CFG.ticks(CFG.slip_blank_s)):

@@ -817,12 +817,10 @@ def test_same_pour_on_the_hardware_and_the_simulator_path(
     the arm moved over the arm link as on the simulator; the same outcome as on the simulator
     path, and the held mass (the emulator's truth) within 10 % of it over the seeds.
 
-    The held mass's reference is the simulator path with its gripper state as old as the link's
-    (one Modbus round trip, compare.LINK_STATUS_AGE_FRAMES; for the rigid wine bottle that makes
-    no difference). The simulator path's own gripper state is of the tick's instant, which no
-    serial link can give: the initial grasp takes the opening at the contact tick, one unit of
-    it is 12 % of the milk bottle's lift force, and the milk bottle's mass at the drop moves by
-    up to 15 % with it (docs/hardware.md §7; the figures against both are printed, -s)."""
+    The reference is the simulator path itself, whose gripper state is of the tick's instant;
+    the link's is about a Modbus round trip old, which the loop makes up for while the fingers
+    close (docs/controller.md, "One tick"). The simulator path with its state as old as the
+    link's (compare.LINK_STATUS_AGE_FRAMES) is printed beside it (-s)."""
     from agpt.control.config import ControllerConfig
     from agpt.control.episode import SimEpisode
     from agpt.hardware.emulated.compare import LINK_STATUS_AGE_FRAMES, simulator_run
@@ -883,4 +881,4 @@ def test_same_pour_on_the_hardware_and_the_simulator_path(
         f"{100 * (hw_mean / aged_mean - 1):+.1f} %)"
     )
     print("\n".join([f"same pour, {object_name}:", *report]))  # shown with pytest -s
-    assert abs(hw_mean - aged_mean) <= 0.10 * aged_mean, report
+    assert abs(hw_mean - sim_mean) <= 0.10 * sim_mean, report

@@ -198,15 +198,19 @@ class _AgedGripper:
     and force between the last two ticks' readings, as a Modbus read that long before the tick
     would give them). A diagnostic: the simulator path's own state is of the tick's instant."""
 
-    def __init__(self, inner: Any, frames: float) -> None:
+    def __init__(self, inner: Any, frames: float, frame_s: float) -> None:
         self._inner = inner
         self._frames = frames
+        self._frame_s = frame_s
         self._previous: Any = None
         self.max_force_n = inner.max_force_n
         self.stroke_mm = inner.stroke_mm
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._inner, name)
+
+    def state_age_s(self) -> float:
+        return self._frames * self._frame_s
 
     def read_state(self) -> Any:
         from dataclasses import replace
@@ -232,7 +236,9 @@ def simulator_run(episode: Any, cfg: Any, engine: Any, status_age_frames: float 
 
     world, backend = make_sim(episode)
     if status_age_frames > 0.0:
-        backend.gripper = _AgedGripper(world.gripper, status_age_frames)  # type: ignore[assignment]
+        backend.gripper = _AgedGripper(  # type: ignore[assignment]
+            world.gripper, status_age_frames, world.frame_dt_s
+        )
     ctrl = Controller(
         backend,
         engine,
