@@ -74,6 +74,13 @@ class ControllerConfig:
     load_shift_min_mm: float = _f(0.1, 1e-4, 10.0, "load shift below this is noise (ratio)")
     slip_boost: float = _f(0.35, 0.0, 10.0, "grip/load ratio and floor rise per slip")
     lift_boost: float = _f(0.25, 0.0, 10.0, "the lift adds this fraction to the initial grasp")
+    # The lift's probe for the least force (agpt.control.grip.GripLaw.start): the grip eases
+    # from the initial grasp's force while the load comes on, and settles a margin above the
+    # force at which the skin shows the first slip. 0 = no probe (the lift_boost lift). Off by
+    # default: it brings the initial grasp to 1.2-1.5x the minimum, but from that margin the
+    # slip reflex does not catch a 0.15 s tug of 2 W (docs/controller.md, "Lift").
+    lift_probe_rate: float = _f(0.0, 0.0, 100.0, "the lift eases the grip this fraction/s ...")
+    probe_margin: float = _f(0.25, 0.0, 10.0, "... and holds this fraction over the slip's force")
     # The dforce_n policy trained on the shipped demonstrations predicts no better than zero
     # (docs/training/report.md) and, followed upwards, ratcheted the grip into a crush; the law's
     # own rise (adapt_gain) drives ADAPT unless this is set.
@@ -110,7 +117,10 @@ class ControllerConfig:
     knee_min_units: float = _f(6.0, 0.0, 1000.0, "... and this much squeeze (opening units)")
     knee_min_t: float = _f(4.0, 0.0, 100.0, "... its bend this many standard errors out")
     knee_reach: float = _f(1.6, 1.0, 100.0, "... and its vertex within this x the force")
-    knee_margin: float = _f(0.9, 0.1, 1.0, "the force stays below this x the fitted limit load")
+    # The fit runs high on a force rising in the pour (the skins' compliance in series
+    # straightens the curve): the milk bottle's and the mouthwash's limit loads came out at 2.6
+    # N against 2.3 and 2.4, so 0.9 of it crushed them in some pours (docs/report).
+    knee_margin: float = _f(0.87, 0.1, 1.0, "the force stays below this x the fitted limit load")
     press_lead_units: float = _f(15.0, 1.0, 1000.0, "force mode: opening target this far inside")
     open_tolerance_units: float = _f(
         20.0, 0.0, 1000.0, "release: open within this of the pre-grasp opening = let go"
