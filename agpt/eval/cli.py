@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from agpt.eval.protocol import CONTROLLERS, MAX_FORCE_N, RunSpec, pour_spec
+from agpt.eval.protocol import CONTROLLERS, MAX_FORCE_N, pour_spec
 from agpt.eval.report import (
     RESULTS_JSON,
     build_report_data,
@@ -36,6 +36,7 @@ from agpt.eval.report import (
 )
 from agpt.eval.runner import run_all
 from agpt.eval.slip_servo import SlipServoParams
+from agpt.eval.spec import RunSpec
 from agpt.eval.suite import cases_by_name, suite_spec
 from agpt.eval.tune import TUNED_FILE, load_tuned, save_tuned, tune, tune_size
 from agpt.executors import Executor, ExecutorError, add_executor_args, make_executor

@@ -1,4 +1,4 @@
-"""Numbers from one run's :class:`~agpt.eval.protocol.Series` (all from the simulator truth).
+"""Numbers from one run's :class:`~agpt.eval.spec.Series` (all from the simulator truth).
 
 * **held** -- the heaviest true mass (object + water) while the controller holds the object
   (LIFT/HOLD/ADAPT, or the expert's lift/hold), both pads touch it, it is off the table (the
@@ -35,9 +35,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from agpt.data.schema import CRUSH_AT_DROP_S
+from agpt.eval.spec import LOST_TICKS
 
 if TYPE_CHECKING:
-    from agpt.eval.protocol import RunSpec, Series
+    from agpt.eval.spec import RunSpec, Series
 
 _EPS = 1e-9
 
@@ -61,8 +62,6 @@ def drop_index(s: Series) -> int | None:
 
 def _run_start(arm: np.ndarray, cond: np.ndarray) -> int | None:
     """Start of the first run of ``LOST_TICKS`` ticks of ``cond`` after ``arm`` first holds."""
-    from agpt.eval.protocol import LOST_TICKS
-
     first = np.flatnonzero(arm)
     if not first.size:
         return None

@@ -1,4 +1,4 @@
-"""Running many :class:`~agpt.eval.protocol.RunSpec` s on an :mod:`agpt.executors` executor:
+"""Running many :class:`~agpt.eval.spec.RunSpec` s on an :mod:`agpt.executors` executor:
 this process, a process pool or Ray.
 
 Specs are picklable data; each worker builds its world and engine itself. A run that raises is
@@ -12,7 +12,8 @@ import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from agpt.eval.protocol import RunSpec, run_spec
+from agpt.eval.protocol import run_spec
+from agpt.eval.spec import RunSpec
 from agpt.executors import Executor, ProcessExecutor
 
 Progress = Callable[[int, int, dict[str, Any]], None]

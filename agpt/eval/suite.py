@@ -19,8 +19,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from agpt.eval.protocol import MAX_FORCE_N, RunSpec
+from agpt.eval.protocol import MAX_FORCE_N
 from agpt.eval.slip_servo import SlipServoParams
+from agpt.eval.spec import RunSpec
 from agpt.sim.catalog import GRAVITY_M_S2, ObjectSpec
 from agpt.sim.disturbances import Disturbance, Push, Shake, Vibration
 

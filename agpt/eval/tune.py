@@ -22,9 +22,10 @@ from typing import Any
 
 import numpy as np
 
-from agpt.eval.protocol import MAX_FORCE_N, RunSpec, pour_spec
+from agpt.eval.protocol import MAX_FORCE_N, pour_spec
 from agpt.eval.runner import Progress, run_all
 from agpt.eval.slip_servo import SlipServoParams
+from agpt.eval.spec import RunSpec
 from agpt.eval.suite import cases_by_name, suite_spec
 from agpt.executors import Executor
 from agpt.sim.catalog import ObjectSpec, load_builtin_objects

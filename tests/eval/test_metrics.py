@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from agpt.eval.metrics import crush_index, drop_index, held_mask, reaction_s, suite_metrics
-from agpt.eval.protocol import LOST_TICKS, RunSpec, Series
+from agpt.eval.spec import LOST_TICKS, RunSpec, Series
 from agpt.sim.catalog import cylinder_spec
 
 
