@@ -134,8 +134,9 @@ def _install_sigint(ctrl: object) -> None:
 def _finish(
     ctrl: object, summary: object, args: argparse.Namespace, name: str, log_path: Path
 ) -> int:
-    from agpt.control.loop import Controller, EpisodeSummary
+    from agpt.control.loop import Controller
     from agpt.control.report import write_outputs
+    from agpt.control.summary import EpisodeSummary
 
     assert isinstance(ctrl, Controller) and isinstance(summary, EpisodeSummary)
     print(summary.format())

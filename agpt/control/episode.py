@@ -11,7 +11,8 @@ from typing import TYPE_CHECKING
 
 from agpt.control.backend import SimBackend
 from agpt.control.config import ControllerConfig
-from agpt.control.loop import Controller, EpisodeSummary
+from agpt.control.loop import Controller
+from agpt.control.summary import EpisodeSummary
 from agpt.core import (
     MODELS_DIR,
     ModelError,

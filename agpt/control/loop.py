@@ -22,20 +22,19 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from agpt.control.config import ControllerConfig
-from agpt.control.fsm import GraspMachine, TransitionRecord
+from agpt.control.fsm import GraspMachine
 from agpt.control.grip import GripLaw
 from agpt.control.runlog import TIMING_STAGES, TickLog
 from agpt.control.safety import CLAMP_FLOOR, CLAMP_FORCE, SafetyLayer
 from agpt.control.slip import SkinSlip
 from agpt.control.states import STATE_CODES, State
+from agpt.control.summary import EpisodeSummary, summarize
 from agpt.core import ModelError, TickEngine
-from agpt.data.schema import CRUSH_AT_DROP_S
 from agpt.features import FeaturePipeline
 from agpt.hardware.base import N_TAXELS, TAXEL_COLS, TAXEL_ROWS, UNITS_MAX, GripperStatus, Pose
 from agpt.hardware.errors import HardwareError
@@ -46,73 +45,6 @@ _HOLDING = frozenset({State.LIFT, State.HOLD, State.ADAPT})
 _CARRYING = frozenset({State.HOLD, State.ADAPT})  # lifted: the pads should carry the weight
 #: The fingers close on the object: a state some milliseconds old lags the opening by whole units.
 _CLOSING_IN = frozenset({State.CLOSING, State.INITIAL_GRASP})
-
-
-@dataclass
-class StageTiming:
-    median_us: float
-    p99_us: float
-    max_us: float
-
-
-@dataclass
-class EpisodeSummary:
-    outcome: str  # placed | dropped | crushed | fault | holding | not_grasped
-    duration_s: float
-    ticks: int
-    transitions: list[TransitionRecord]
-    adapt_count: int
-    fault_reason: str
-    max_mass_held_g: float | None  # simulator truth: heaviest mass held intact (not crushed)
-    drop_t_s: float | None
-    unstable_at_limit_s: float  # time adapting while unstable with the command at a safety limit
-    clamp_counts: dict[str, int]
-    timing: dict[str, StageTiming]
-    overruns: int
-    warnings: list[str] = field(default_factory=list)
-    #: Hardware links: what was ridden through (backend.link_stats(); empty on the simulator).
-    link: dict[str, Any] = field(default_factory=dict)
-
-    def format(self) -> str:
-        lines = [
-            f"outcome: {self.outcome}   ({self.ticks} ticks, {self.duration_s:.2f} s)",
-            "transitions: "
-            + " -> ".join(
-                [self.transitions[0].source.value] + [t.dest.value for t in self.transitions]
-            )
-            if self.transitions
-            else "transitions: none",
-            f"adaptations: {self.adapt_count}",
-        ]
-        if self.max_mass_held_g is not None:
-            lines.append(f"heaviest mass held: {self.max_mass_held_g:.1f} g (simulator truth)")
-        if self.drop_t_s is not None:
-            lines.append(f"dropped at t = {self.drop_t_s:.2f} s")
-        if self.fault_reason:
-            lines.append(f"fault: {self.fault_reason}")
-        if self.unstable_at_limit_s > 0:
-            lines.append(
-                f"unstable at the safety limit for {self.unstable_at_limit_s:.2f} s "
-                "(the policy asked for more than the floor / force cap allow)"
-            )
-        lines.append("clamps: " + ", ".join(f"{k} {v}" for k, v in self.clamp_counts.items()))
-        compute = self.timing.get("compute")
-        if compute:
-            lines.append(
-                f"per-tick compute: median {compute.median_us:.1f} µs, p99 {compute.p99_us:.1f} µs"
-                f" (features {self.timing['features'].median_us:.1f}, core "
-                f"{self.timing['core'].median_us:.1f}, fsm {self.timing['fsm'].median_us:.1f}, "
-                f"safety {self.timing['safety'].median_us:.1f}); overruns: {self.overruns}"
-            )
-        gl = self.link.get("gripper")
-        if gl:
-            lines.append(
-                f"gripper link: {gl['misses']} missed reads ({gl['max_miss_run_ticks']} ticks in "
-                f"a row at most), {gl['driver_retries']} retries, {gl['write_failures']} failed "
-                f"writes retried, worst gap {gl['worst_gap_ms']:.0f} ms"
-            )
-        lines.extend(f"warning: {w}" for w in self.warnings)
-        return "\n".join(lines)
 
 
 class Controller:
@@ -606,84 +538,16 @@ class Controller:
         """Leave the gripper safe: stop adapting and keep what is held (no new motion)."""
         self.fsm.setpoint.adapting = False
 
-    def _first_flag_t_s(self, column: str) -> float | None:
-        """When a latched 0/1 log column was first raised (None: never, or no such column)."""
-        log = self.log
-        if column not in log.f64:
-            return None
-        raised = np.flatnonzero(log.f64[column][: log.n] > 0.5)
-        return float(log.f64["timestamp"][raised[0]]) if raised.size else None
-
     def summary(self) -> EpisodeSummary:
-        hist = self.fsm.history
-        triggers = [h.trigger for h in hist]
-        log = self.log
-        # Simulator truth (latched flags): the first time each was raised, None = never.
-        drop_t = self._first_flag_t_s("sim.dropped")
-        crush_t = self._first_flag_t_s("sim.crushed")
-        unstable_t = self._first_flag_t_s("sim.unstable")
-        sim_dropped = drop_t is not None
-        # As the evaluation reads it: a crush flag just before the drop is the slip-out spike.
-        sim_crushed = crush_t is not None and not (
-            drop_t is not None and crush_t >= drop_t - CRUSH_AT_DROP_S
-        )
-        if sim_crushed:
-            outcome = "crushed"  # simulator truth: the squeeze exceeded the object's crush force
-        elif "lose" in triggers or "grounded" in triggers or sim_dropped:
-            # "grounded": the tactile shear cue saw the object slide down onto a support with the
-            # pads still on it. Simulator truth also counts a slide beyond the drop distance that
-            # neither tactile guard saw (a warning below says so).
-            outcome = "dropped"
-        elif self.fsm.state is State.FAULT:
-            outcome = "fault"
-        elif "released" in triggers:
-            outcome = "placed"
-        elif self.fsm.state in _HOLDING:
-            outcome = "holding"
-        else:
-            outcome = "not_grasped"
-        timing: dict[str, StageTiming] = {}
-        for stage in (*TIMING_STAGES, "compute"):
-            v = log.f64[f"timing.{stage}_us"][: log.n]
-            if v.size:
-                timing[stage] = StageTiming(
-                    float(np.median(v)), float(np.percentile(v, 99)), float(v.max())
-                )
-        warnings = []
-        if unstable_t is not None:
-            warnings.append(
-                f"simulator: MuJoCo reset an unstable state at t = {unstable_t:.2f} s; the log "
-                "after it is not physics"
-            )
-        grounded = [h for h in hist if h.trigger == "grounded"]
-        if grounded:
-            warnings.append(
-                f"at t = {grounded[0].t_s:.2f} s the pads stopped carrying the object (tactile "
-                "shear reversed while lifted): it slid down onto a support with the pads still "
-                "on it; counted as dropped"
-            )
-        elif drop_t is not None and "lose" not in triggers:
-            warnings.append(
-                f"simulator truth: the object slid out of the grasp at t = {drop_t:.2f} s (slip "
-                "beyond the drop distance) but no tactile guard saw it (the pads still touch "
-                f"it; the state machine ended in {self.fsm.state.value}): on hardware this "
-                "would have been reported as held"
-            )
-        if any(
-            m.is_placeholder for m in (self.engine.stability, self.engine.policy, self.engine.grasp)
-        ):
-            warnings.append("ran on PLACEHOLDER (untrained) models: behaviour is not meaningful")
-        return EpisodeSummary(
-            outcome=outcome,
-            duration_s=float(log.f64["timestamp"][log.n - 1] - log.f64["timestamp"][0])
-            if log.n
-            else 0.0,
-            ticks=log.n,
-            transitions=list(hist),
+        """The episode as the log shows it (see :func:`agpt.control.summary.summarize`)."""
+        e = self.engine
+        return summarize(
+            self.log,
+            self.fsm.history,
+            self.fsm.state,
             adapt_count=self.fsm.adapt_count,
             fault_reason=self.fsm.fault_reason,
             max_mass_held_g=self._max_mass_held_g,
-            drop_t_s=drop_t,
             unstable_at_limit_s=self._unstable_at_limit * self.cfg.period_s,
             clamp_counts={
                 "floor": self.safety.floor_hits,
@@ -691,11 +555,8 @@ class Controller:
                 "rate": self.safety.rate_hits,
                 "adapt_force": self.adapt_force_hits,
             },
-            timing=timing,
-            overruns=int(getattr(self.backend, "overruns", 0))
-            + int(
-                np.count_nonzero(log.f64["timing.compute_us"][: log.n] > self.cfg.period_s * 1e6)
-            ),
-            warnings=warnings,
+            placeholder_models=any(m.is_placeholder for m in (e.stability, e.policy, e.grasp)),
+            period_s=self.cfg.period_s,
+            backend_overruns=int(getattr(self.backend, "overruns", 0)),
             link=dict(getattr(self.backend, "link_stats", dict)()),
         )

@@ -18,7 +18,8 @@ import numpy as np
 
 from agpt.control.backend import Backend
 from agpt.control.config import ControllerConfig, load_config
-from agpt.control.loop import Controller, EpisodeSummary
+from agpt.control.loop import Controller
+from agpt.control.summary import EpisodeSummary
 from agpt.core import TickEngine
 from agpt.hardware.base import ArmPose, Pose
 

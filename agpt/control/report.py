@@ -9,8 +9,9 @@ from typing import Any
 
 import numpy as np
 
-from agpt.control.loop import Controller, EpisodeSummary
+from agpt.control.loop import Controller
 from agpt.control.states import STATE_CODES, State
+from agpt.control.summary import EpisodeSummary
 
 _STATE_COLOURS = {
     State.IDLE: "#dddddd",

@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from agpt.eval.protocol import CONTROLLERS, MAX_FORCE_N, pour_spec
+from agpt.eval.controllers import CONTROLLERS
+from agpt.eval.protocol import MAX_FORCE_N, pour_spec
 from agpt.eval.report import (
     RESULTS_JSON,
     build_report_data,

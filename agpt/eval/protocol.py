@@ -2,7 +2,8 @@
 
 Every run builds its own world and engine (so it can run in a worker process) and ends as a
 :class:`Series` -- the same per-tick arrays whatever drove the gripper -- from which
-:mod:`agpt.eval.metrics` computes the numbers. Four controllers:
+:mod:`agpt.eval.metrics` computes the numbers. The controllers (their table is
+:mod:`agpt.eval.controllers`):
 
 * ``no_adapt``   -- the agpt controller with ``ControllerConfig(adapt=False)``: initial grasp by
   the generator, then hold only (the paper's "without");
@@ -13,9 +14,11 @@ Every run builds its own world and engine (so it can run in a worker process) an
 * ``slip_servo`` -- :class:`agpt.eval.slip_servo.SlipServoController`, the rule-based baseline;
 * ``expert``     -- :class:`agpt.demo.expert.ScriptedExpert`, the skilled operator who sees the
   simulator truth (true mass, applied force, slip) through a human reaction delay: the upper
-  reference, not a deployable controller.
+  reference, not a deployable controller;
+* ``truth_bound`` -- the same expert without its human limits
+  (:data:`agpt.eval.controllers.TRUTH_BOUND`): the best a truth-driven grip reaches here.
 
-All four lift by the same height at the same speed and get the same disturbances, timed from the
+All of them lift by the same height at the same speed and get the same disturbances, timed from the
 moment the object is first held after the lift (the controller's first HOLD; the expert's lift
 end). The expert is not told in advance when a disturbance comes (``disturbance_announced`` stays
 False), so its reaction time is a reaction, not an anticipation.
@@ -34,7 +37,7 @@ import numpy.typing as npt
 
 from agpt.control.config import ControllerConfig
 from agpt.control.states import STATE_CODES, State
-from agpt.demo.expert import OperatorConfig
+from agpt.eval.controllers import BY_NAME, CONTROLLERS
 from agpt.eval.slip_servo import SlipServoParams
 from agpt.eval.spec import LOST_TICKS, RunSpec, Series
 from agpt.sim.catalog import ObjectSpec
@@ -43,39 +46,6 @@ from agpt.sim.disturbances import Pour
 F64 = npt.NDArray[np.float64]
 BOOL = npt.NDArray[np.bool_]
 
-CONTROLLERS: tuple[str, ...] = (
-    "no_adapt",
-    "he_agpt",
-    "he_agpt_paper",
-    "slip_servo",
-    "expert",
-    "truth_bound",
-)
-LABELS: dict[str, str] = {
-    "no_adapt": "no adaptation",
-    "he_agpt": "he-AGPT",
-    "he_agpt_paper": "he-AGPT (paper's law)",
-    "slip_servo": "slip servo (Romano 2011)",
-    "expert": "scripted expert (truth)",
-    "truth_bound": "truth bound",
-}
-#: The best a truth-driven grip reaches on this simulator and gripper: the scripted expert with
-#: the least human margin, no reaction delay beyond one frame, no perception noise, no
-#: anticipation of the disturbance, a fast force loop both ways, no force floor of its own and
-#: the force cap up to 95 % of the crush force. It sees the load (weight, pulls, inertia)
-#: exactly; what it still misses is what the gripper's force dynamics and one frame of delay
-#: cannot follow (docs/evaluation.md, "Controllers").
-TRUTH_BOUND = OperatorConfig(
-    reaction_delay_s=(0.0, 0.0),
-    margin=(1.1, 1.1),
-    noise_rel=0.0,
-    disturbance_clamp=(0.0, 0.0),
-    tighten_tau_s=0.02,
-    loosen_tau_s=0.05,
-    loosen_hold_tau_s=0.05,
-    force_limit_fraction=0.95,
-    force_floor_n=0.02,  # one force unit: no floor of its own
-)
 #: The simulated gripper's force at force = 1000 (docs/simulator.md, "Why 20 N").
 MAX_FORCE_N = 20.0
 APPROACH_MM = 30.0
@@ -166,17 +136,13 @@ def _stopper(spec: RunSpec, on_table: BOOL) -> Callable[[Any], bool]:
 #: The paper-literal controller's model files, beside the shipped ones: a one-class density and a
 #: policy on the paper's dtheta label (agpt-train --set stability.mode=density
 #: --set adaptation.target=dtheta; README "Reproducing the shipped models").
-PAPER_MODELS_SUBDIR = "paper"
-
-
 def _engine_for(spec: RunSpec) -> Any:
     from agpt.control.episode import load_engine
     from agpt.core import MODELS_DIR
 
     root = Path(spec.models_dir) if spec.models_dir else Path(MODELS_DIR)
-    if spec.controller == "he_agpt_paper":
-        return load_engine(root / PAPER_MODELS_SUBDIR)
-    return load_engine(root)
+    sub = BY_NAME[spec.controller].models_subdir
+    return load_engine(root / sub if sub else root)
 
 
 def _run_controller(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
@@ -188,16 +154,13 @@ def _run_controller(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
     world = SimWorld(spec.obj, seed=spec.seed, approach_mm=APPROACH_MM)
     backend = SimBackend(world, spec.disturbances)
     engine = _engine_for(spec)
-    cfg = ControllerConfig(
-        adapt=spec.controller != "no_adapt",
-        # Without adaptation the hold keeps the initial grasp (the paper's "without").
-        grip_mode="force" if spec.controller == "he_agpt" else "opening",
-    )
+    entry = BY_NAME[spec.controller]
+    cfg = ControllerConfig(adapt=entry.adapt, grip_mode=entry.grip_mode)
     if spec.controller == "he_agpt" and spec.he_agpt_config:
         cfg = cfg.replace(**dict(spec.he_agpt_config))
     max_ticks = int(spec.max_duration_s * cfg.rate_hz) + 16
     ctrl: Controller
-    if spec.controller == "slip_servo":
+    if entry.kind == "slip_servo":
         ctrl = SlipServoController(
             backend,
             engine,
@@ -270,7 +233,7 @@ def _run_expert(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
     cfg = ControllerConfig()
     world = SimWorld(spec.obj, seed=spec.seed, approach_mm=0.0)
     world.connect()
-    config = TRUTH_BOUND if spec.controller == "truth_bound" else None
+    config = BY_NAME[spec.controller].operator
     op = ScriptedExpert(spec.obj, seed=spec.seed, config=config, frame_dt_s=world.frame_dt_s)
     n_max = int(spec.max_duration_s / world.frame_dt_s) + 2
     cols = {
@@ -392,7 +355,7 @@ def run_spec(spec: RunSpec) -> dict[str, Any]:
             f"unknown controller {spec.controller!r} (known: {', '.join(CONTROLLERS)})"
         )
     t0 = time.perf_counter()
-    if spec.controller in ("expert", "truth_bound"):
+    if BY_NAME[spec.controller].kind == "expert":
         series, info = _run_expert(spec)
     else:
         series, info = _run_controller(spec)

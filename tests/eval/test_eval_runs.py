@@ -10,8 +10,9 @@ from pathlib import Path
 import pytest
 
 from agpt.eval import cli
-from agpt.eval.protocol import CONTROLLERS, pour_spec, run_spec
-from agpt.eval.report import aggregate_table1
+from agpt.eval.aggregate import aggregate_table1
+from agpt.eval.controllers import CONTROLLERS
+from agpt.eval.protocol import pour_spec, run_spec
 from agpt.eval.suite import CASES, case_disturbance, limit_load_n, suite_spec
 from agpt.eval.tune import check_training_only
 from agpt.sim.catalog import load_builtin_objects
@@ -165,7 +166,7 @@ def test_controllers_are_the_six() -> None:
 
 
 def test_the_truth_bound_runs_the_expert_without_its_human_limits() -> None:
-    from agpt.eval.protocol import TRUTH_BOUND
+    from agpt.eval.controllers import TRUTH_BOUND
 
     obj = load_builtin_objects("test")["ink"]
     r = run_spec(pour_spec(obj, "truth_bound", 0, rate_g_s=60.0, full_hold_s=0.3))

@@ -11,7 +11,7 @@ import pytest
 
 from agpt.control.config import ControllerConfig
 from agpt.control.loop import Controller
-from agpt.eval.protocol import CONTROLLERS
+from agpt.eval.controllers import CONTROLLERS
 from agpt.eval.slip_servo import SlipServoController
 from agpt.sim.catalog import ObjectSpec
 

@@ -1,0 +1,81 @@
+"""The controllers the evaluation compares, in one place: name, label, plot colour and how a run
+builds it. A new baseline is one more :class:`Entry` here (docs/architecture.md, "Where to add
+things"); the protocol, the command line and the report read this table.
+
+``kind`` says what drives the gripper:
+
+* ``"controller"`` -- the agpt controller (:class:`agpt.control.loop.Controller`) on the
+  simulator backend, with ``adapt`` and ``grip_mode`` as given and the models in
+  ``models_subdir`` of the models directory;
+* ``"slip_servo"`` -- :class:`agpt.eval.slip_servo.SlipServoController` with the tuned
+  parameters;
+* ``"expert"`` -- :class:`agpt.demo.expert.ScriptedExpert` on the simulator truth, with
+  ``operator`` (None: the scripted human expert's own settings).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from agpt.control.config import GripMode
+from agpt.demo.expert import OperatorConfig
+
+Kind = Literal["controller", "slip_servo", "expert"]
+
+#: The models of the paper's literal law live in this subdirectory of the models directory.
+PAPER_MODELS_SUBDIR = "paper"
+
+#: The best a truth-driven grip reaches on this simulator and gripper: the scripted expert with
+#: the least human margin, no reaction delay beyond one frame, no perception noise, no
+#: anticipation of the disturbance, a fast force loop both ways, no force floor of its own and
+#: the force cap up to 95 % of the crush force. It sees the load (weight, pulls, inertia)
+#: exactly; what it still misses is what the gripper's force dynamics and one frame of delay
+#: cannot follow (docs/evaluation.md, "Controllers").
+TRUTH_BOUND = OperatorConfig(
+    reaction_delay_s=(0.0, 0.0),
+    margin=(1.1, 1.1),
+    noise_rel=0.0,
+    disturbance_clamp=(0.0, 0.0),
+    tighten_tau_s=0.02,
+    loosen_tau_s=0.05,
+    loosen_hold_tau_s=0.05,
+    force_limit_fraction=0.95,
+    force_floor_n=0.02,  # one force unit: no floor of its own
+)
+
+
+@dataclass(frozen=True, slots=True)
+class Entry:
+    """One compared controller."""
+
+    name: str
+    label: str
+    colour: str
+    kind: Kind
+    adapt: bool = True
+    grip_mode: GripMode = "opening"
+    models_subdir: str = ""
+    operator: OperatorConfig | None = None
+
+
+REGISTRY: tuple[Entry, ...] = (
+    # Without adaptation the hold keeps the initial grasp (the paper's "without").
+    Entry("no_adapt", "no adaptation", "#9e9e9e", "controller", adapt=False),
+    Entry("he_agpt", "he-AGPT", "#1f77b4", "controller", grip_mode="force"),
+    Entry(
+        "he_agpt_paper",
+        "he-AGPT (paper's law)",
+        "#9467bd",
+        "controller",
+        models_subdir=PAPER_MODELS_SUBDIR,
+    ),
+    Entry("slip_servo", "slip servo (Romano 2011)", "#ff7f0e", "slip_servo"),
+    Entry("expert", "scripted expert (truth)", "#2ca02c", "expert"),
+    Entry("truth_bound", "truth bound", "#8c564b", "expert", operator=TRUTH_BOUND),
+)
+
+BY_NAME: dict[str, Entry] = {e.name: e for e in REGISTRY}
+CONTROLLERS: tuple[str, ...] = tuple(e.name for e in REGISTRY)
+LABELS: dict[str, str] = {e.name: e.label for e in REGISTRY}
+COLOURS: dict[str, str] = {e.name: e.colour for e in REGISTRY}
