@@ -162,7 +162,7 @@ def render_markdown(data: dict[str, Any]) -> str:
         ]
     lines += [
         "",
-        "## Acceptance (issue 8)",
+        "## Acceptance (the paper's claims)",
         "",
     ]
     for a in data["acceptance"]:
