@@ -16,8 +16,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from agpt.control.backend import FixedArm
 from agpt.data.recorder import RunRecorder, sim_row
-from agpt.demo.teleop import KeyboardTeleop, StaticArm
+from agpt.demo.teleop import KeyboardTeleop
 from agpt.hardware.base import (
     ArmPose,
 )
@@ -174,7 +175,7 @@ def _run_hw(p: argparse.ArgumentParser, args: argparse.Namespace) -> dict[str, A
         config=driver, connect=False,
     )  # fmt: skip
     tactile = SerialTactileSensor(args.tactile_port, baudrate=args.tactile_baud)
-    arm: ArmPose = StaticArm()
+    arm: ArmPose = FixedArm()
     opened: list[Any] = []
     try:
         gripper.connect()

@@ -41,6 +41,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from agpt.control.backend import FixedArm
 from agpt.data.recorder import RunRecorder, tick_row
 from agpt.demo.labels import Mark
 from agpt.demo.suggest import TactileWatch, WatchConfig
@@ -75,22 +76,11 @@ __all__ = [
     "MARK_HELP",
     "MARK_SHORT",
     "KeyboardTeleop",
-    "StaticArm",
     "Suggestion",
     "TeleopConfig",
     "cbreak_terminal",
     "read_keys",
 ]
-
-
-class StaticArm(ArmPose):
-    """A fixed end-effector pose, for a hardware demonstration without an arm interface."""
-
-    def __init__(self, pose: Pose | None = None) -> None:
-        self._pose = pose or Pose(t_s=0.0)
-
-    def read_pose(self) -> Pose:
-        return self._pose
 
 
 class KeyboardTeleop(TeleopMarks):
@@ -155,7 +145,7 @@ class KeyboardTeleop(TeleopMarks):
         self._width = 400  # terminal columns (run() asks the terminal)
 
     def _arm_known(self) -> bool:
-        return not isinstance(self.arm, StaticArm)
+        return not isinstance(self.arm, FixedArm)  # a hardware demonstration without an arm link
 
     # -- keys ----------------------------------------------------------------------------------
     def handle(self, key: str, opening_now: int) -> None:
