@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from agpt.control.loop import Controller
+from agpt.control.runlog import TIMING_STAGES
 from agpt.control.states import STATE_CODES
 from agpt.data.schema import Column
 
@@ -31,7 +32,7 @@ CONTROLLER_COLUMNS: tuple[Column, ...] = (
     Column("arm.moving", "bool", "", "the arm reported a move in progress (for exact replay)"),
     *(
         Column(f"timing.{s}_us", "float32", "us", f"time of the {s} stage of the tick")
-        for s in ("read", "features", "core", "fsm", "safety", "write", "compute")
+        for s in (*TIMING_STAGES, "compute")
     ),
 )
 
