@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 import time
 import tomllib
@@ -26,9 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 
-from agpt.layout import INITIAL_GRASP_FEATURES, N_TAXELS
 from agpt.learning.fit import (
     AdaptTrainConfig,
     GraspTrainConfig,
@@ -38,18 +35,35 @@ from agpt.learning.fit import (
     fit_stability,
     random_forest_auc,
 )
+from agpt.learning.sets import (
+    ADAPT_TARGETS,
+    EpisodeFeatures,
+    Sets,
+    TrainingDataError,
+    contact_rows,
+    contact_tick,
+    load_episode_features,
+    load_sets,
+)
+from agpt.learning.train_report import write_report
 
-F64 = npt.NDArray[np.float64]
-F32 = npt.NDArray[np.float32]
+__all__ = [
+    "ADAPT_TARGETS",
+    "EpisodeFeatures",
+    "Sets",
+    "TrainConfig",
+    "TrainingDataError",
+    "choose_val_objects",
+    "contact_rows",
+    "contact_tick",
+    "load_episode_features",
+    "load_sets",
+    "load_train_config",
+    "main",
+    "train_all",
+    "write_report",
+]
 OPENING_MM = 70.0 / 1000.0  # mm per opening unit (the EG2 stroke)
-
-
-class TrainingDataError(ValueError):
-    """The dataset cannot be trained on; the message names the file, set or column."""
-
-
-#: Adaptation labels the policy can learn (``adaptation.target``; docs/data.md).
-ADAPT_TARGETS = ("dforce_n", "dtheta")
 
 
 @dataclass
@@ -60,247 +74,6 @@ class TrainConfig:
     val_objects: int = 3  # training objects held out for the leave-objects-out figures
     calibration_ticks: int = 16
     seed: int = 0
-
-
-# -- data ----------------------------------------------------------------------------------------
-@dataclass
-class EpisodeFeatures:
-    stability: dict[int, F64]
-    policy: dict[int, F32]
-    grasp: dict[int, F32]
-    objects: dict[int, str]
-
-
-def _fixed_list(table: Any, name: str, width: int) -> np.ndarray:
-    col = table.column(name).combine_chunks()
-    return np.asarray(col.flatten().to_numpy(zero_copy_only=False)).reshape(-1, width)
-
-
-def load_episode_features(data_dir: Path, calibration_ticks: int = 16) -> EpisodeFeatures:
-    from agpt.data.reader import LogSchemaError, read_log
-    from agpt.features import features_from_log
-    from agpt.hardware.tactile import Calibration
-
-    path = data_dir / "episodes"
-    try:
-        log = read_log(path)
-    except (LogSchemaError, OSError, FileNotFoundError) as exc:
-        raise TrainingDataError(f"{path}: cannot read the episodes ({exc})") from exc
-    t = log.table
-    for col in (
-        "episode_index",
-        "frame_index",
-        "observation.tactile",
-        "observation.opening",
-        "observation.pose",
-    ):
-        if col not in t.column_names:
-            raise TrainingDataError(f"{path}: column {col!r} missing")
-    ep = t.column("episode_index").to_numpy()
-    frame = t.column("frame_index").to_numpy()
-    counts = _fixed_list(t, "observation.tactile", 32)
-    opening = t.column("observation.opening").to_numpy().astype(np.float64)
-    pose = _fixed_list(t, "observation.pose", 7).astype(np.float64)
-    objects = {
-        int(e["episode_index"]): str(e.get("object", "?")) for e in log.meta.get("episodes", [])
-    }
-    out = EpisodeFeatures({}, {}, {}, objects)
-    order = np.lexsort((frame, ep))
-    ep, frame = ep[order], frame[order]
-    counts, opening, pose = counts[order], opening[order], pose[order]
-    bounds = np.flatnonzero(np.diff(ep)) + 1
-    for rows in np.split(np.arange(len(ep)), bounds):
-        if not len(rows):
-            continue
-        e = int(ep[rows[0]])
-        if not np.array_equal(frame[rows], np.arange(len(rows))):
-            raise TrainingDataError(f"{path}: episode {e} has missing or repeated frames")
-        try:
-            cal = Calibration.fit(counts[rows[:calibration_ticks]], min_frames=calibration_ticks)
-        except ValueError as exc:
-            raise TrainingDataError(
-                f"{path}: episode {e}: tactile calibration failed: {exc}"
-            ) from exc
-        s, p, g = features_from_log(counts[rows], opening[rows], pose[rows], cal)
-        out.stability[e], out.policy[e], out.grasp[e] = s, p, g
-    if not out.stability:
-        raise TrainingDataError(f"{path}: no episodes")
-    return out
-
-
-@dataclass
-class Sets:
-    grasp_x: F32
-    grasp_y: F64
-    grasp_obj: np.ndarray
-    grasp_ep: np.ndarray
-    stab_x: F64
-    stab_y: np.ndarray
-    stab_obj: np.ndarray
-    adapt_w: F32
-    adapt_y: F64
-    adapt_obj: np.ndarray
-    adapt_ep: np.ndarray
-
-
-def load_sets(
-    data_dir: Path,
-    feats: EpisodeFeatures,
-    window_steps: int,
-    negatives: str = "paper",
-    slip_mm_s: float = 1.0,
-    grasp: GraspTrainConfig | None = None,
-    adapt_target: str = "dforce_n",
-) -> Sets:
-    from agpt.data.dataset import DatasetError, load_set
-
-    def rows(name: str) -> tuple[Any, np.ndarray, np.ndarray]:
-        try:
-            log = load_set(data_dir, name)
-        except DatasetError as exc:
-            raise TrainingDataError(str(exc)) from exc
-        t = log.table
-        if t.num_rows == 0:
-            raise TrainingDataError(f"{data_dir / name}: the set is empty")
-        return t, t.column("episode_index").to_numpy(), t.column("frame_index").to_numpy()
-
-    def obj(eps: np.ndarray) -> np.ndarray:
-        return np.array([feats.objects.get(int(e), "?") for e in eps])
-
-    def pick(
-        table: dict[int, np.ndarray], eps: np.ndarray, frames: np.ndarray, where: str
-    ) -> np.ndarray:
-        try:
-            return np.stack([table[int(e)][int(f)] for e, f in zip(eps, frames, strict=True)])
-        except (KeyError, IndexError) as exc:
-            raise TrainingDataError(
-                f"{where}: a row points at a tick not in episodes/ ({exc})"
-            ) from exc
-
-    t, e, f = rows("initial_grasp")
-    gy = t.column("label.target_opening").to_numpy().astype(np.float64)
-    keep = gy >= 0
-    gc = grasp or GraspTrainConfig()
-    if gc.contact_window < 0 or gc.contact_ticks < 1:
-        raise TrainingDataError(
-            f"grasp.contact_window={gc.contact_window}, grasp.contact_ticks={gc.contact_ticks}: "
-            "expected contact_window >= 0 and contact_ticks >= 1"
-        )
-    if gc.inputs == "contact":
-        g_rows = contact_rows(
-            feats,
-            e[keep],
-            f[keep],
-            gy[keep],
-            gc.contact_window,
-            gc.contact_counts,
-            gc.contact_ticks,
-        )
-        if not len(g_rows[1]):
-            raise TrainingDataError(
-                f"{data_dir / 'initial_grasp'}: no episode reaches the controller's contact "
-                "condition (both pads above contact_counts): check the tactile calibration"
-            )
-    elif gc.inputs == "segment":
-        gx = pick(feats.grasp, e[keep], f[keep], "initial_grasp")
-        g_rows = (gx, gy[keep], obj(e[keep]), e[keep])
-    else:
-        raise TrainingDataError(f"grasp.inputs={gc.inputs!r}: expected contact or segment")
-
-    t, e, f = rows("stability")
-    sy = t.column("label.stable").to_numpy().astype(np.int64)
-    keep = sy >= 0
-    if negatives == "slipping":
-        if "sim.slip_velocity_mm_s" not in t.column_names:
-            raise TrainingDataError(
-                f"{data_dir / 'stability'}: stability.negatives=slipping needs the sim.* truth "
-                "columns (simulated data)"
-            )
-        slip = t.column("sim.slip_velocity_mm_s").to_numpy(zero_copy_only=False)
-        keep &= (sy == 1) | (np.nan_to_num(slip) > slip_mm_s)
-    elif negatives != "paper":
-        raise TrainingDataError(f"stability.negatives={negatives!r}: expected paper or slipping")
-    sx = pick(feats.stability, e[keep], f[keep], "stability")
-    stab = (sx, sy[keep], obj(e[keep]))
-    if len(np.unique(stab[1])) < 2:
-        raise TrainingDataError(f"{data_dir / 'stability'}: needs both stable and unstable rows")
-
-    t, e, f = rows("adaptation")
-    label = f"label.{adapt_target}"
-    if adapt_target not in ADAPT_TARGETS or label not in t.column_names:
-        raise TrainingDataError(
-            f"{data_dir / 'adaptation'}: adaptation.target={adapt_target!r} needs the column "
-            f"{label!r} (targets: {', '.join(ADAPT_TARGETS)}; rebuild the set if it is missing)"
-        )
-    ay = t.column(label).to_numpy().astype(np.float64)
-    keep = np.isfinite(ay) & (f >= window_steps - 1)
-    if not keep.any():
-        raise TrainingDataError(
-            f"{data_dir / 'adaptation'}: no row with a full {window_steps}-tick history"
-        )
-    windows = np.stack(
-        [
-            feats.policy[int(ep_)][int(fr) - window_steps + 1 : int(fr) + 1]
-            for ep_, fr in zip(e[keep], f[keep], strict=True)
-        ]
-    )
-    return Sets(*g_rows, *stab, windows, ay[keep], obj(e[keep]), e[keep])
-
-
-def contact_tick(grasp_x: np.ndarray, start: int, counts: float, ticks: int) -> int | None:
-    """The tick at which the controller's contact guard fires in an episode (``None``: never).
-
-    The same rule as the controller (agpt.control.guards.contact on the loop's contact run):
-    both pads' summed calibrated counts above ``counts`` for ``ticks`` consecutive ticks, here
-    searched from ``start`` (the demonstration's first touch) on. ``grasp_x`` [n, 33] holds the
-    initial grasp inputs (S, theta) per tick."""
-    pads = grasp_x[:, :N_TAXELS].reshape(len(grasp_x), 2, -1).sum(axis=2)
-    run = 0
-    for k in range(max(0, start), len(grasp_x)):
-        run = run + 1 if pads[k].min() > counts else 0
-        if run >= ticks:
-            return k
-    return None
-
-
-def contact_rows(
-    feats: EpisodeFeatures,
-    eps: np.ndarray,
-    frames: np.ndarray,
-    target: np.ndarray,
-    window: int,
-    contact_counts: float,
-    contact_ticks: int,
-) -> tuple[F32, F64, np.ndarray, np.ndarray]:
-    """Initial grasp rows at the state the controller shows the generator: per episode, the
-    ticks within ``window`` of where its contact guard fires, labelled with that episode's
-    stable opening. (The dataset's points spread over the whole squeeze, states the controller
-    never asks about; trained on them the generator missed stiff objects by a few units.)"""
-    first: dict[int, tuple[int, float]] = {}
-    for e_, f_, y_ in zip(eps.tolist(), frames.tolist(), target.tolist(), strict=True):
-        if e_ not in first or f_ < first[e_][0]:
-            first[e_] = (f_, y_)
-    xs, ys, objs, groups = [], [], [], []
-    for e_, (f0, y_) in sorted(first.items()):
-        g = feats.grasp[e_]
-        k = contact_tick(g, f0, contact_counts, contact_ticks)
-        if k is None:
-            continue
-        lo, hi = max(f0, k - window), min(len(g) - 1, k + window)
-        xs.append(g[lo : hi + 1])
-        n = hi - lo + 1
-        ys.append(np.full(n, y_))
-        objs.append(np.full(n, feats.objects.get(e_, "?"), dtype=object))
-        groups.append(np.full(n, e_))
-    if not xs:
-        d = len(INITIAL_GRASP_FEATURES)
-        return (np.zeros((0, d), np.float32), np.zeros(0), np.zeros(0, object), np.zeros(0, int))
-    return (
-        np.concatenate(xs).astype(np.float32),
-        np.concatenate(ys).astype(np.float64),
-        np.concatenate(objs).astype(str),
-        np.concatenate(groups),
-    )
 
 
 # -- training ------------------------------------------------------------------------------------
@@ -513,141 +286,6 @@ def train_all(
     report["exported"] = [str(p) for p in paths]
     write_report(report, g_curves, a_curves, report_dir)
     return report
-
-
-def _target_words(report: dict[str, Any]) -> str:
-    """How the report names the policy's target and its unit."""
-    target = report.get("config", {}).get("adaptation", {}).get("target", "dtheta")
-    if target == "dforce_n":
-        return "the grip decision dforce_n (N)"
-    return "Δθ (opening units)"
-
-
-# -- report --------------------------------------------------------------------------------------
-def write_report(report: dict[str, Any], g_curves: Any, a_curves: Any, out: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from sklearn.metrics import roc_curve
-
-    out.mkdir(parents=True, exist_ok=True)
-    ys, scores, thr = report.pop("_roc")
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4), layout="constrained")
-    axes[0].plot(g_curves.train_loss)
-    axes[0].set(
-        title="initial grasp: training loss (MSE, standardised)", xlabel="epoch", yscale="log"
-    )
-    axes[1].plot(a_curves.train_loss)
-    axes[1].set(title="adaptation: training loss (MSE, standardised)", xlabel="epoch", yscale="log")
-    fpr, tpr, t = roc_curve(ys, scores)
-    axes[2].plot(
-        fpr, tpr, label=f"{report['stability']['mode']} (AUC {report['stability']['val_auc']:.3f})"
-    )
-    k = int(np.argmin(np.abs(t - thr)))
-    axes[2].plot(fpr[k], tpr[k], "ro", label=f"threshold {thr:.3g}")
-    axes[2].plot([0, 1], [0, 1], "k:", lw=0.8)
-    axes[2].set(
-        title="stability ROC, held-out objects",
-        xlabel="false positive rate",
-        ylabel="true positive rate",
-    )
-    axes[2].legend()
-    fig.savefig(out / "training.png", dpi=100)
-    plt.close(fig)
-
-    g, s, a = report["initial_grasp"], report["stability"], report["adaptation"]
-    fig, axes = plt.subplots(1, 2, figsize=(12, 3.5), layout="constrained")
-    objs = list(g["val_mae_by_object_mm"]) + list(g.get("test_mae_by_object_mm", {}))
-    vals = list(g["val_mae_by_object_mm"].values()) + list(
-        g.get("test_mae_by_object_mm", {}).values()
-    )
-    colours = ["tab:blue"] * len(g["val_mae_by_object_mm"]) + ["tab:orange"] * len(
-        g.get("test_mae_by_object_mm", {})
-    )
-    axes[0].bar(objs, vals, color=colours)
-    axes[0].set(
-        title="initial grasp MAE per object (mm): blue held-out train, orange test", ylabel="mm"
-    )
-    axes[0].tick_params(axis="x", rotation=45)
-    aobj = list(a["val_mae_by_object"])
-    axes[1].bar(aobj, [a["val_mae_by_object"][o] for o in aobj])
-    axes[1].set(title="adaptation MAE per held-out object (opening units)")
-    axes[1].tick_params(axis="x", rotation=45)
-    fig.savefig(out / "per_object.png", dpi=100)
-    plt.close(fig)
-
-    (out / "report.json").write_text(json.dumps(report, indent=2, default=float))
-    modes = s["modes"]
-
-    def fmt(x: Any) -> str:
-        return "–" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.3f}"
-
-    md = [
-        "# Training report",
-        "",
-        f"Generated by `agpt-train` from `{report['data']}`; held-out training objects "
-        f"(leave-objects-out): {', '.join(report['val_objects'])}."
-        + (
-            f" Test objects: {', '.join(report['test_objects'])}."
-            if "test_objects" in report
-            else ""
-        ),
-        "",
-        f"Points: initial grasp {report['counts']['initial_grasp']}, stability "
-        f"{report['counts']['stability']} ({s['balance']['stable']} stable / "
-        f"{s['balance']['unstable']} unstable), adaptation {report['counts']['adaptation']}. "
-        f"Training time, all three models: **{report['train_seconds_total']:.0f} s**. "
-        f"Stability negatives: `{report['config']['stability']['negatives']}`.",
-        "",
-        "## Initial grasp generator",
-        "",
-        f"Held-out objects: MAE {g['val_mae_opening']:.1f} opening units = "
-        f"**{g['val_mae_mm']:.2f} mm** "
-        f"(predicting the training mean: {g['baseline_mean_mae_mm']:.2f} mm)"
-        + (f"; test objects: **{g['test_mae_mm']:.2f} mm**." if "test_mae_mm" in g else "."),
-        "",
-        "## Stability estimator (ROC AUC)",
-        "",
-        "| model | held-out objects | test objects |",
-        "|---|---|---|",
-        *(
-            f"| {label} | {fmt(m['val_auc'])} | {fmt(m.get('test_auc'))} |"
-            for label, m in (
-                ("GMM density (paper's one-class)", modes["density"]),
-                ("GMM ratio (stable vs unstable)", modes["ratio"]),
-                ("random forest (baseline)", s["random_forest"]),
-            )
-        ),
-        "",
-        f"Shipped: mode **{s['mode']}** (auto, grouped CV AUC "
-        f"{json.dumps({k: round(v, 3) for k, v in s['auto_cv_auc'].items()})}), "
-        f"threshold {s['threshold']:.4g}, held-out accuracy {s['val_accuracy']:.3f}.",
-    ]
-    tc = s.get("threshold_choice") or {}
-    if tc.get("note"):
-        md += ["", f"Threshold note: {tc['note']}"]
-    md += [
-        "",
-        "## Adaptation policy",
-        "",
-        f"Held-out objects: MAE of {_target_words(report)} {a['val_mae_opening']:.2f} "
-        f"(predicting 0: "
-        f"{a['baseline_zero_mae_opening']:.2f}; "
-        f"predicting the mean: {a['baseline_mean_mae_opening']:.2f})"
-        + (
-            f"; test objects: {a['test_mae_opening']:.2f} "
-            f"(predicting 0: {a['test_baseline_zero_mae_opening']:.2f})."
-            if "test_mae_opening" in a
-            else "."
-        ),
-        "",
-        "![curves and ROC](training.png)",
-        "",
-        "![per object](per_object.png)",
-        "",
-    ]
-    (out / "report.md").write_text("\n".join(md))
 
 
 # -- command line --------------------------------------------------------------------------------
