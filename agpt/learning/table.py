@@ -16,34 +16,50 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 import re
 import sys
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from agpt.learning.table_eval import (
+    Evaluation,
+    Method,
+    Table,
+    TableError,
+    auc,
+    cross_validate,
+    estimator_method,
+    forest_method,
+    group_folds,
+    per_group_auc,
+    shipped_settings,
+    svm_method,
+)
+from agpt.learning.table_report import write_report
+
+__all__ = [
+    "Evaluation",
+    "Method",
+    "Table",
+    "TableError",
+    "auc",
+    "cross_validate",
+    "estimator_method",
+    "forest_method",
+    "group_folds",
+    "load_table",
+    "main",
+    "per_group_auc",
+    "shipped_settings",
+    "svm_method",
+    "write_report",
+]
+
 F64 = npt.NDArray[np.float64]
-
-
-class TableError(ValueError):
-    """The table cannot be trained on; the message names the file and the column."""
-
-
-@dataclass
-class Table:
-    X: F64
-    y: np.ndarray  # 1 stable, 0 unstable
-    groups: np.ndarray  # str
-    features: list[str]
-    path: Path
-    label_column: str
-    group_column: str
 
 
 def load_table(
@@ -132,289 +148,6 @@ def load_table(
 
 
 # -- leave-groups-out evaluation ---------------------------------------------------------------
-@dataclass
-class Evaluation:
-    """Out-of-fold scores of one method on shared folds."""
-
-    name: str
-    scores: F64
-    predictions: np.ndarray  # 1 stable at the method's own threshold
-    fold_auc: list[float] = field(default_factory=list)
-    seconds: float = 0.0
-    extra: dict[str, Any] = field(default_factory=dict)
-
-    def summary(self, y: np.ndarray, groups: np.ndarray) -> dict[str, Any]:
-        return {
-            "auc": auc(y, self.scores),
-            "mean_fold_auc": float(np.mean(self.fold_auc)),
-            "fold_auc": self.fold_auc,
-            "accuracy": float(np.mean(self.predictions == y)),
-            "per_group_auc": per_group_auc(y, self.scores, groups),
-            "seconds": self.seconds,
-            **self.extra,
-        }
-
-
-def auc(y: np.ndarray, s: np.ndarray) -> float:
-    from sklearn.metrics import roc_auc_score
-
-    return float(roc_auc_score(y, s)) if len(np.unique(y)) == 2 else float("nan")
-
-
-def per_group_auc(y: np.ndarray, s: np.ndarray, groups: np.ndarray) -> dict[str, float]:
-    """ROC AUC within each group that holds both classes (others are left out)."""
-    out = {}
-    for gname in sorted(set(groups.tolist())):
-        m = groups == gname
-        if len(np.unique(y[m])) == 2:
-            out[str(gname)] = auc(y[m], s[m])
-    return out
-
-
-def group_folds(y: np.ndarray, groups: np.ndarray, n_folds: int) -> list[tuple[Any, Any]]:
-    from sklearn.model_selection import GroupKFold
-
-    n_groups = len(np.unique(groups))
-    if n_groups < n_folds:
-        raise TableError(
-            f"{n_folds} folds need at least {n_folds} groups, the table has {n_groups}"
-        )
-    return list(GroupKFold(n_splits=n_folds).split(np.zeros(len(y)), y, groups))
-
-
-#: fit(X_train, y_train, groups_train) -> (score(X) -> scores, threshold)
-Method = Callable[[F64, np.ndarray, np.ndarray], tuple[Callable[[F64], F64], float]]
-
-
-def cross_validate(
-    name: str, method: Method, X: F64, y: np.ndarray, groups: np.ndarray, folds: Sequence[Any]
-) -> Evaluation:
-    t0 = time.perf_counter()
-    scores = np.zeros(len(y))
-    pred = np.zeros(len(y), dtype=np.int64)
-    fold_auc = []
-    for tr, te in folds:
-        score, thr = method(X[tr], y[tr], groups[tr])
-        scores[te] = score(X[te])
-        pred[te] = (scores[te] > thr).astype(np.int64)
-        fold_auc.append(auc(y[te], scores[te]))
-    return Evaluation(name, scores, pred, fold_auc, time.perf_counter() - t0)
-
-
-def estimator_method(**kwargs: Any) -> Method:
-    """A :class:`StabilityEstimator` with these settings as a cross-validation method."""
-    from agpt.learning.stability import StabilityEstimator
-
-    def fit(X: F64, y: np.ndarray, g: np.ndarray) -> tuple[Callable[[F64], F64], float]:
-        est = StabilityEstimator(**kwargs).fit(X, y, groups=g)
-        return est.score, est.threshold
-
-    return fit
-
-
-def forest_method(seed: int = 0) -> Method:
-    """The random forest of the simulated training's report (200 trees, leaves of 2)."""
-    from sklearn.ensemble import RandomForestClassifier
-
-    def fit(X: F64, y: np.ndarray, g: np.ndarray) -> tuple[Callable[[F64], F64], float]:
-        rf = RandomForestClassifier(
-            n_estimators=200, min_samples_leaf=2, n_jobs=1, random_state=seed
-        ).fit(X, y)
-        return (lambda x: rf.predict_proba(x)[:, 1]), 0.5
-
-    return fit
-
-
-def svm_method() -> Method:
-    """An RBF SVM on standardised features (scikit-learn defaults: C = 1, gamma = 'scale');
-    the threshold is its decision boundary."""
-    from sklearn.pipeline import make_pipeline
-    from sklearn.preprocessing import StandardScaler
-    from sklearn.svm import SVC
-
-    def fit(X: F64, y: np.ndarray, g: np.ndarray) -> tuple[Callable[[F64], F64], float]:
-        m = make_pipeline(StandardScaler(), SVC(kernel="rbf")).fit(X, y)
-        return m.decision_function, 0.0
-
-    return fit
-
-
-def shipped_settings(
-    n_features: int, seed: int = 0, pressure_columns: Sequence[int] = ()
-) -> dict[str, Any]:
-    """The estimator a table gets: model selection on the estimator's default candidate space
-    (:class:`agpt.learning.stability.SelectGrid`; log1p too when ``pressure_columns`` name
-    heavy-tailed pressures), stacked and calibrated, k-means++ seeding."""
-    return {
-        "mode": "auto",
-        "select": True,
-        "init_params": "k-means++",
-        "compress_columns": tuple(pressure_columns),
-        "random_state": seed,
-    }
-
-
-# -- report --------------------------------------------------------------------------------------
-def write_report(
-    out: Path,
-    table: Table,
-    evals: Sequence[Evaluation],
-    shipped: Any,
-    *,
-    title: str,
-    command: str,
-    extra_md: Sequence[str] = (),
-    stem: str = "report",
-    extra_json: dict[str, Any] | None = None,
-) -> dict[str, Any]:
-    """{stem}.md, {stem}.json, {stem}_roc.png, {stem}_per_object.png in ``out``; evals[0] is
-    the estimator, ``shipped`` the one fitted on every row."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from sklearn.metrics import roc_curve
-
-    out.mkdir(parents=True, exist_ok=True)
-    y, g = table.y, table.groups
-    summ = {e.name: e.summary(y, g) for e in evals}
-    rep: dict[str, Any] = {
-        "table": str(table.path),
-        "rows": len(y),
-        "stable": int(y.sum()),
-        "unstable": int((y == 0).sum()),
-        "groups": len(set(g.tolist())),
-        "features": len(table.features),
-        "methods": summ,
-        "shipped": {
-            "mode": shipped.mode_,
-            "threshold": shipped.threshold,
-            "selection": shipped.selection_,
-            "threshold_choice": shipped.threshold_choice_.__dict__
-            if shipped.threshold_choice_
-            else None,
-        },
-        **(extra_json or {}),
-    }
-    fig, ax = plt.subplots(figsize=(6, 5), layout="constrained")
-    for e in evals:
-        fpr, tpr, _ = roc_curve(y, e.scores)
-        ax.plot(fpr, tpr, label=f"{e.name} (AUC {summ[e.name]['auc']:.3f})")
-    first = evals[0]
-    tp = float(np.mean(first.predictions[y == 1] == 1))
-    fp = float(np.mean(first.predictions[y == 0] == 1))
-    ax.plot(fp, tp, "ro", label=f"{first.name}: its thresholds")
-    ax.plot([0, 1], [0, 1], "k:", lw=0.8)
-    ax.set(
-        title="stability ROC, leave-objects-out",
-        xlabel="false positive rate",
-        ylabel="true positive rate",
-    )
-    ax.legend(fontsize=8)
-    fig.savefig(out / f"{stem}_roc.png", dpi=100)
-    plt.close(fig)
-
-    groups_sorted = sorted(summ[first.name]["per_group_auc"])
-    fig, ax = plt.subplots(figsize=(max(8, 0.3 * len(groups_sorted)), 4), layout="constrained")
-    width = 0.8 / len(evals)
-    for k, e in enumerate(evals):
-        vals = [summ[e.name]["per_group_auc"].get(o, np.nan) for o in groups_sorted]
-        ax.bar(np.arange(len(groups_sorted)) + k * width, vals, width, label=e.name)
-    ax.set_xticks(np.arange(len(groups_sorted)) + 0.4 - width / 2, groups_sorted, rotation=90)
-    ax.set(title="ROC AUC per held-out object", ylim=(0, 1))
-    ax.legend(fontsize=8)
-    fig.savefig(out / f"{stem}_per_object.png", dpi=100)
-    plt.close(fig)
-    (out / f"{stem}.json").write_text(json.dumps(rep, indent=2, default=_json_default))
-
-    def fmt(x: Any) -> str:
-        return "–" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.3f}"
-
-    n_folds = len(first.fold_auc)
-    sel = shipped.selection_ or {}
-    md = [
-        f"# {title}",
-        "",
-        f"Generated by `{command}`.",
-        "",
-        f"Table `{table.path}`: {len(y)} rows ({rep['stable']} stable / {rep['unstable']} "
-        f"unstable), {rep['groups']} groups (`{table.group_column}`), {len(table.features)} "
-        f"features. Leave-objects-out: {n_folds} folds, whole groups held out "
-        "(scikit-learn `GroupKFold`); every method is fitted on the same training folds, its "
-        "model selection and threshold inside them.",
-        "",
-        "## ROC AUC, leave-objects-out",
-        "",
-        "| method | ROC AUC (pooled) | mean of folds | per fold | accuracy at its threshold | "
-        "time (s) |",
-        "|---|---|---|---|---|---|",
-        *(
-            f"| {e.name} | **{fmt(summ[e.name]['auc'])}** | {fmt(summ[e.name]['mean_fold_auc'])} "
-            f"| {' '.join(f'{a:.3f}' for a in e.fold_auc)} | {fmt(summ[e.name]['accuracy'])} | "
-            f"{e.seconds:.0f} |"
-            for e in evals
-        ),
-        "",
-        "Pooled: one ROC over all out-of-fold scores. Accuracy: each fold's model at its own "
-        "threshold (the estimator's: chosen on its training folds; the forest's: probability "
-        "0.5"
-        + ("; the SVM's: its decision boundary)." if any("SVM" in e.name for e in evals) else ")."),
-        "",
-        f"![ROC]({stem}_roc.png)",
-        "",
-        "## Threshold",
-        "",
-        f"The shipped model (fitted on every row): mode **{shipped.mode_}**, threshold "
-        f"{shipped.threshold:.4g}"
-        + (
-            f" (TPR {shipped.threshold_choice_.tpr:.2f}, FPR {shipped.threshold_choice_.fpr:.2f}"
-            " on its training rows)."
-            if shipped.threshold_choice_
-            else "."
-        ),
-    ]
-    if sel:
-        md += [
-            "",
-            f"Settings chosen by its own grouped {sel['folds']}-fold cross-validation "
-            f"(CV ROC AUC {sel['cv_auc']:.3f}, {len(sel['tried'])} settings tried in "
-            f"{sel['seconds']:.0f} s): `{sel['label']}`, mode {sel['mode']}.",
-        ]
-    md += [
-        "",
-        "## ROC AUC per held-out object",
-        "",
-        "Objects whose rows hold both classes.",
-        "",
-        "| object | " + " | ".join(e.name for e in evals) + " |",
-        "|---|" + "---|" * len(evals),
-        *(
-            f"| {o} | "
-            + " | ".join(fmt(summ[e.name]["per_group_auc"].get(o)) for e in evals)
-            + " |"
-            for o in groups_sorted
-        ),
-        "",
-        f"![per object]({stem}_per_object.png)",
-        "",
-        *extra_md,
-    ]
-    (out / f"{stem}.md").write_text("\n".join(md) + "\n")
-    return rep
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.floating):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, tuple):
-        return list(o)
-    return str(o)
-
-
 # -- command line ----------------------------------------------------------------------------
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(
