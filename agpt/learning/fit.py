@@ -130,18 +130,21 @@ def split_by_group(
 def _epochs(
     model: Any,
     opt: Any,
-    x_tr: Any,
-    y_tr: Any,
-    x_va: Any,
-    y_va: Any,
-    epochs: int,
-    batch: int,
-    seed: int,
+    x: Any,
+    y: Any,
+    tr: np.ndarray,
+    va: np.ndarray,
+    cfg: GraspTrainConfig | AdaptTrainConfig,
     forward: Callable[[Any, Any], Any],
     progress: str,
 ) -> Curves:
+    """``cfg.epochs`` epochs of mini-batch MSE on the rows ``tr`` of (x, y) (tensors), the rows
+    ``va`` as the validation loss; one line on stderr when done."""
     import torch
     from tqdm import tqdm
+
+    x_tr, y_tr, x_va, y_va = x[tr], y[tr], x[va], y[va]
+    epochs, batch, seed = cfg.epochs, cfg.batch_size, cfg.seed
 
     g = torch.Generator().manual_seed(seed)
     curves = Curves()
@@ -219,19 +222,7 @@ def fit_initial_grasp(
     def fwd(model: Any, xb: Any) -> Any:  # the standardised network output, before the skip
         return (model(xb) - xb @ model.out_skip.T - model.out_mean) / model.out_scale
 
-    curves = _epochs(
-        net,
-        opt,
-        xt[tr],
-        yt[tr],
-        xt[va],
-        yt[va],
-        cfg.epochs,
-        cfg.batch_size,
-        cfg.seed,
-        fwd,
-        "initial grasp",
-    )
+    curves = _epochs(net, opt, xt, yt, tr, va, cfg, fwd, "initial grasp")
     return net.eval(), curves, va
 
 
@@ -274,19 +265,7 @@ def fit_adaptation(
     def fwd(model: Any, xb: Any) -> Any:
         return (model.forward_last(xb) - model.out_mean[0]) / model.out_scale[0]
 
-    curves = _epochs(
-        net,
-        opt,
-        xt[tr],
-        yt[tr],
-        xt[va],
-        yt[va],
-        cfg.epochs,
-        cfg.batch_size,
-        cfg.seed,
-        fwd,
-        "adaptation",
-    )
+    curves = _epochs(net, opt, xt, yt, tr, va, cfg, fwd, "adaptation")
     return net.eval(), curves, va
 
 
