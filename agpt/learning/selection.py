@@ -73,6 +73,8 @@ class SelectGrid:
 
 
 def candidate_transforms(est: Any, d: int) -> list[tuple[str, str, int]]:
+    """The (compression, projection, directions) transforms ``est.select_grid`` offers for d
+    features (log1p too when ``est.compress_columns`` name pressure columns)."""
     grid = est.select_grid
     compressions = [c for c in grid.compressions if c != "log1p"]
     if est.compress_columns:
