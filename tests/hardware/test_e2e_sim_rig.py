@@ -495,7 +495,7 @@ def test_device_fault_code_faults_with_the_code(make_rig: Callable[..., Any], en
     run = Run(
         rig,
         engine,
-        controller_config(),
+        controller_config(watchdog_ms=SHARED_BOX_WATCHDOG_MS),
         until=in_fault_for(0.3),
         inject=lambda: rig.inject_device_fault(3),
         inject_when=holding(),
@@ -553,7 +553,12 @@ def test_crc_bursts_are_survived_by_the_retries(make_rig: Callable[..., Any], en
     # One bad reply in every three, from the first request on; the driver's single retry (the
     # shipped retry count) absorbs each one.
     rig = make_rig(gripper_faults=FaultConfig(crc_burst_len=1, crc_burst_period=3))
-    run = Run(rig, engine, controller_config(), until=lifted_for(rig, 0.3))
+    run = Run(
+        rig,
+        engine,
+        controller_config(watchdog_ms=SHARED_BOX_WATCHDOG_MS),
+        until=lifted_for(rig, 0.3),
+    )
     s = run.summary
     assert s.outcome == "holding" and s.fault_reason == "", s.format()
     assert run.states()[:6] == GRASP_SEQUENCE
@@ -575,7 +580,7 @@ def test_persistent_crc_errors_fault_naming_the_driver_error(
     run = Run(
         rig,
         engine,
-        controller_config(),
+        controller_config(watchdog_ms=SHARED_BOX_WATCHDOG_MS),
         until=in_fault_for(0.3),
         inject=lambda: rig.configure_gripper_link(crc_corrupt_p=1.0),
         inject_when=holding(),
@@ -710,8 +715,10 @@ def test_noisy_link_grasp_and_place_without_fault(
         rig,
         engine,
         # With adaptation: the demonstrated grasp holds 1.1-1.4x the minimum, and the lift's
-        # extra grip and the slip reaction are part of the shipped controller.
-        controller_config(adapt=True),
+        # extra grip and the slip reaction are part of the shipped controller. The shared-box
+        # watchdog too: this test is about the gripper's corrupted replies, and a CI run once
+        # stalled the tactile emulator's thread for 301 ms before the grasp began.
+        controller_config(adapt=True, watchdog_ms=SHARED_BOX_WATCHDOG_MS),
         until=lambda c: False,  # ends when placed (IDLE again)
         release=release,
         # The shared-box staleness budget (as the CI soak): this test is about corrupted
