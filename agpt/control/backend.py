@@ -255,16 +255,18 @@ class HardwareBackend(Backend):
         return grasp_pose()  # type: ignore[no-any-return]
 
     def connect(self) -> None:
-        super().connect()
-        connect_arm = getattr(self.arm, "connect", None)
-        if connect_arm is not None:
-            connect_arm()
         # Real time from here on: collect once and move everything alive into the permanent
         # generation, so that no full collection of the start-up heap (the models, MuJoCo in an
         # emulator beside us, pyarrow) stops every thread for 100 ms or more in the middle of a
         # grasp (seen here: the tactile reader starved past the watchdog on the first run).
+        # Before the ports open: in a long-lived process that collection alone took 300 ms, and
+        # made the first frame and pose stale once the devices' readers were running.
         gc.collect()
         gc.freeze()
+        super().connect()
+        connect_arm = getattr(self.arm, "connect", None)
+        if connect_arm is not None:
+            connect_arm()
 
     @property
     def disconnected(self) -> DeviceDisconnected | None:

@@ -129,7 +129,11 @@ class Run:
         gripper: Any = self.gripper
         if link is not None:
             gripper = self.link = GripperLink(self.gripper, link)
-        arm: Any = FixedArm() if rig.arm_port is None else ArmLink(rig.arm_port)
+        # As the product builds it (control.backend.make_hw_backend): the link's staleness limit.
+        arm_stale_ms = link.stale_ms if link is not None else LinkConfig().stale_ms
+        arm: Any = (
+            FixedArm() if rig.arm_port is None else ArmLink(rig.arm_port, stale_ms=arm_stale_ms)
+        )
         self.backend = backend = HardwareBackend(gripper, self.tactile, arm)
         self.ctrl = ctrl = Controller(
             backend,
