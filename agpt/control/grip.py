@@ -102,13 +102,11 @@ class GripLaw:
         the probe's (the force reading lags the easing set-point)."""
         c = self.cfg
         self.coupled = True
-        if not self.probing:
-            self.level_n = max(self.level_n, force_n)
-        self.level_n = min(max(self.level_n, c.grip_min_n), self.cap_n)
+        held = self.level_n if self.probing else max(self.level_n, force_n)
+        self.level_n = min(max(held, c.grip_min_n), self.cap_n)
         self.ratio_n_per_mm = self.level_n / max(shift_mm, c.load_shift_min_mm)
-        self.floor_n = max(c.relax_floor * self.level_n, c.grip_min_n)
-        if self.probing:
-            self.floor_n = c.grip_min_n
+        relaxed = c.relax_floor * self.level_n
+        self.floor_n = c.grip_min_n if self.probing else max(relaxed, c.grip_min_n)
         self.ratio_floor_n_per_mm = c.relax_floor * self.ratio_n_per_mm
 
     def stop_probe(self) -> None:
@@ -146,11 +144,7 @@ class GripLaw:
             self.ratio_n_per_mm = self.level_n / max(shift_mm, c.load_shift_min_mm)
             self.ratio_floor_n_per_mm = self.ratio_n_per_mm
             self._jump(self.level_n)
-            self._last_slip_t_s, self._last_slip_n = t_s, slipped
-            self.slips += 1
-            self._quiet_ticks = 0
-            self._knee_hold = c.ticks(c.slip_blank_s)
-            self._may_relax = False
+            self._slip_seen(t_s, slipped)
             return
         if continuing:
             self._knee_hold = c.ticks(c.slip_blank_s)
@@ -183,7 +177,11 @@ class GripLaw:
         ):
             rate = (slipped - self._last_slip_n) / (t_s - self._last_slip_t_s)
             self.trend_n_s = max(self.trend_n_s, rate * (1.0 + c.slip_boost)) if rate > 0 else 0.0
-        self._last_slip_t_s, self._last_slip_n = t_s, slipped
+        self._slip_seen(t_s, slipped)
+
+    def _slip_seen(self, t_s: float, slipped_n: float) -> None:
+        """Real-time. What every slip leaves behind, the probe's too."""
+        self._last_slip_t_s, self._last_slip_n = t_s, slipped_n
         self.slips += 1
         self._quiet_ticks = 0
         # The object moves in the fingers while it slips: the opening's change over the next

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from agpt.eval.controllers import CONTROLLERS
+from agpt.eval.controllers import BY_NAME, CONTROLLERS
 from agpt.eval.protocol import MAX_FORCE_N, pour_spec
 from agpt.eval.report import (
     RESULTS_JSON,
@@ -137,7 +137,7 @@ def build_plan(
     if he_agpt_config:
         specs = [
             dataclasses.replace(s, he_agpt_config=he_agpt_config)
-            if s.controller == "he_agpt"
+            if BY_NAME[s.controller].configurable
             else s
             for s in specs
         ]
@@ -147,7 +147,7 @@ def build_plan(
 def parse_overrides(items: Sequence[str]) -> tuple[tuple[str, Any], ...]:
     """``--set NAME=VALUE`` items as validated ControllerConfig changes (the value is read as
     TOML: 1.5, true, "open")."""
-    from agpt.control.config import ConfigError, config_fields, parse_config
+    from agpt.control.config import ConfigError, parse_config
 
     raw: dict[str, Any] = {}
     for item in items:
@@ -159,11 +159,10 @@ def parse_overrides(items: Sequence[str]) -> tuple[tuple[str, Any], ...]:
         except tomllib.TOMLDecodeError:
             raw[name.strip()] = text.strip()  # a bare word: a string field's value
     try:
-        cfg = parse_config(raw, "--set")
+        cfg = parse_config(raw, "--set")  # names the unknown field or the bad value
     except ConfigError as exc:
         raise EvalError(str(exc)) from exc
-    fields = config_fields()
-    return tuple((name, getattr(cfg, name)) for name in raw if name in fields)
+    return tuple((name, getattr(cfg, name)) for name in raw)
 
 
 def pick_typical(
@@ -273,6 +272,7 @@ def _evaluate_on(
             if tuning
             else "defaults, NOT tuned (no tuning file)"
         )
+    he_agpt_config = parse_overrides(args.set or [])
     try:
         specs = build_plan(
             objects,
@@ -286,7 +286,7 @@ def _evaluate_on(
             if models_dir.resolve() == MODELS_DIR.resolve()
             else str(models_dir.resolve()),
             servo=servo,
-            he_agpt_config=parse_overrides(args.set or []),
+            he_agpt_config=he_agpt_config,
         )
     except ValueError as exc:
         raise EvalError(str(exc)) from exc
@@ -319,7 +319,7 @@ def _evaluate_on(
         "models_dir": str(models_dir),
         "placeholder_models": any(m["placeholder"] for m in models.values()),
         "servo": servo.as_dict(),
-        "he_agpt_config": dict(parse_overrides(args.set or [])),
+        "he_agpt_config": dict(he_agpt_config),
         "servo_source": source,
         "tuning": tuning,
         "wall_s": time.perf_counter() - t0,

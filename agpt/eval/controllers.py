@@ -57,12 +57,15 @@ class Entry:
     grip_mode: GripMode = "opening"
     models_subdir: str = ""
     operator: OperatorConfig | None = None
+    #: ``agpt-eval run --set`` changes its ControllerConfig (the shipped controller; the
+    #: baselines keep their fixed definitions).
+    configurable: bool = False
 
 
 REGISTRY: tuple[Entry, ...] = (
     # Without adaptation the hold keeps the initial grasp (the paper's "without").
     Entry("no_adapt", "no adaptation", "#9e9e9e", "controller", adapt=False),
-    Entry("he_agpt", "he-AGPT", "#1f77b4", "controller", grip_mode="force"),
+    Entry("he_agpt", "he-AGPT", "#1f77b4", "controller", grip_mode="force", configurable=True),
     Entry(
         "he_agpt_paper",
         "he-AGPT (paper's law)",

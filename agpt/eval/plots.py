@@ -22,6 +22,16 @@ def _plt() -> Any:
     return plt
 
 
+def _finish(plt: Any, fig: Any, ax: Any, title: str, data: dict[str, Any], path: Path) -> Path:
+    """Title the figure (marked when the models are placeholders), write it, close it."""
+    if data["meta"].get("placeholder_models"):
+        title += " — PLACEHOLDER MODELS"
+    ax.set_title(title)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
 def plot_table1(data: dict[str, Any], path: Path) -> Path:
     plt = _plt()
     rows = data["table1"]
@@ -65,14 +75,8 @@ def plot_table1(data: dict[str, Any], path: Path) -> Path:
             )
     ax.set_xticks(x, [r["object"] for r in rows], rotation=20)
     ax.set_ylabel("heaviest mass held (g)")
-    title = "Table I protocol: pour until drop or full"
-    if data["meta"].get("placeholder_models"):
-        title += " — PLACEHOLDER MODELS"
-    ax.set_title(title)
     ax.legend(fontsize=7, ncol=2)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _finish(plt, fig, ax, "Table I protocol: pour until drop or full", data, path)
 
 
 def plot_typical(data: dict[str, Any], path: Path) -> Path | None:
@@ -119,12 +123,7 @@ def plot_typical(data: dict[str, Any], path: Path) -> Path | None:
     )
     axes[0].legend(fontsize=7)
     title = f"{typ['object']}, seed {typ['seed']}: pour at {data['meta']['pour_rate_g_s']:g} g/s"
-    if data["meta"].get("placeholder_models"):
-        title += " — PLACEHOLDER MODELS"
-    axes[0].set_title(title)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _finish(plt, fig, axes[0], title, data, path)
 
 
 def plot_suite(data: dict[str, Any], path: Path) -> Path | None:
@@ -156,10 +155,4 @@ def plot_suite(data: dict[str, Any], path: Path) -> Path | None:
     axes[1].set_yscale("log")
     axes[1].set_xticks(x, cases, rotation=30, ha="right")
     axes[0].legend(fontsize=7, ncol=2)
-    title = "Disturbance suite"
-    if data["meta"].get("placeholder_models"):
-        title += " — PLACEHOLDER MODELS"
-    axes[0].set_title(title)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return _finish(plt, fig, axes[0], "Disturbance suite", data, path)

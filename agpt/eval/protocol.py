@@ -156,7 +156,7 @@ def _run_controller(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
     engine = _engine_for(spec)
     entry = BY_NAME[spec.controller]
     cfg = ControllerConfig(adapt=entry.adapt, grip_mode=entry.grip_mode)
-    if spec.controller == "he_agpt" and spec.he_agpt_config:
+    if entry.configurable and spec.he_agpt_config:
         cfg = cfg.replace(**dict(spec.he_agpt_config))
     max_ticks = int(spec.max_duration_s * cfg.rate_hz) + 16
     ctrl: Controller
