@@ -117,9 +117,9 @@ class ControllerConfig:
     knee_min_units: float = _f(6.0, 0.0, 1000.0, "... and this much squeeze (opening units)")
     knee_min_t: float = _f(4.0, 0.0, 100.0, "... its bend this many standard errors out")
     knee_reach: float = _f(1.6, 1.0, 100.0, "... and its vertex within this x the force")
-    # The fit runs high on a force rising in the pour (the skins' compliance in series
-    # straightens the curve): the milk bottle's and the mouthwash's limit loads came out at 2.6
-    # N against 2.3 and 2.4, so 0.9 of it crushed them in some pours (docs/report).
+    # The fit runs high on a force rising in the pour (part of it: the skins' compliance in
+    # series straightens the curve); at 0.9 of it the milk bottle and the mouthwash were crushed
+    # in some pours, at 0.87 no pour run crushes (docs/report/report.md).
     knee_margin: float = _f(0.87, 0.1, 1.0, "the force stays below this x the fitted limit load")
     press_lead_units: float = _f(15.0, 1.0, 1000.0, "force mode: opening target this far inside")
     open_tolerance_units: float = _f(

@@ -27,7 +27,8 @@ def test_an_old_state_grasps_and_pours_as_the_instant_one(engine_factory: Any) -
     now = simulator_run(episode, cfg, engine_factory())
     old = simulator_run(episode, cfg, engine_factory(), LINK_STATUS_AGE_FRAMES)
     assert now.outcome == old.outcome == "dropped"
-    # Uncompensated, the initial grasp came a unit looser and the drop 10 % earlier.
+    # With the extrapolation switched off (Controller._opening_now returning the read), the
+    # initial grasp came a unit looser and the drop 10 % earlier: this assertion failed.
     assert old.max_mass_held_g == pytest.approx(now.max_mass_held_g, rel=0.03)
 
 

@@ -720,8 +720,9 @@ def test_noisy_link_grasp_and_place_without_fault(
         engine,
         # With adaptation: the demonstrated grasp holds 1.1-1.4x the minimum, and the lift's
         # extra grip and the slip reaction are part of the shipped controller. The shared-box
-        # watchdog too: this test is about the gripper's corrupted replies, and a CI run once
-        # stalled the tactile emulator's thread for 301 ms before the grasp began.
+        # watchdog too: this test is about the gripper's corrupted replies (a CI run once had
+        # the tactile stream 301 ms stale before the grasp: a start-up garbage collection, since
+        # moved before the ports open).
         controller_config(adapt=True, watchdog_ms=SHARED_BOX_WATCHDOG_MS),
         until=lambda c: False,  # ends when placed (IDLE again)
         release=release,
