@@ -13,6 +13,11 @@ the C++ core against Python (parity) and timed per call::
 
 Writes docs/training/real_data.{md,json} and two PNGs beside them, the 72-d model file to
 build/real_data/stability.safetensors.
+
+    python tools/real_data_report.py --write-sample tests/golden/bts3v2_sample.csv
+
+cuts the test suite's real-data sample instead (8 objects, 40 rows each, seeded; the rows
+unchanged, under the table's MIT licence, tests/golden/README.md) and writes nothing else.
 """
 
 from __future__ import annotations
@@ -121,6 +126,29 @@ ABLATION: tuple[tuple[str, str, dict[str, Any]], ...] = (
 )
 
 
+def write_sample(src: Path, dst: Path, n_objects: int = 8, rows_each: int = 40) -> None:
+    """The test suite's sample of the table: ``n_objects`` objects (seeded choice), ``rows_each``
+    of their rows each (seeded), in file order, every column as it is in ``src``."""
+    import csv
+
+    with src.open(newline="") as fh:
+        reader = csv.reader(fh)
+        header = next(reader)
+        rows = [r for r in reader if r]
+    g = np.array([r[header.index("object")] for r in rows])
+    rng = np.random.default_rng(0)
+    objs = rng.choice(sorted(set(g.tolist())), size=n_objects, replace=False)
+    keep = np.concatenate(
+        [rng.permutation(np.flatnonzero(g == o))[:rows_each] for o in sorted(objs)]
+    )
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    with dst.open("w", newline="") as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(header)
+        w.writerows(rows[i] for i in sorted(keep.tolist()))
+    print(f"{dst}: {len(keep)} rows of {n_objects} objects from {src}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--csv", type=Path, default=DEFAULT_CSV)
@@ -137,7 +165,11 @@ def main() -> int:
         default=3,
         help="other random 5-fold object partitions to rerun the estimator and the forest on",
     )
+    ap.add_argument("--write-sample", type=Path, help="write the test sample there and stop")
     args = ap.parse_args()
+    if args.write_sample:
+        write_sample(args.csv, args.write_sample)
+        return 0
 
     from agpt.core import load_stability, native
     from agpt.learning.export import data_hash

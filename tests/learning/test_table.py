@@ -16,7 +16,7 @@ from agpt.learning.stability import SelectGrid, StabilityEstimator
 from agpt.learning.table import TableError, load_table, main
 from tests.core.helpers import assert_rel_close
 
-REAL = Path(__file__).resolve().parents[3] / "shared" / "data" / "bts3v2" / "bts3v2_palm_45.csv"
+SAMPLE = Path(__file__).resolve().parents[1] / "golden" / "bts3v2_sample.csv"
 
 
 def _write(path: Path, header: list[str], rows: list[list[object]]) -> Path:
@@ -36,17 +36,12 @@ def _synthetic(path: Path, n: int = 120, groups: int = 6, seed: int = 0) -> Path
     return _write(path, ["object", "slipped", "s_1", "s_2", "s_3", "s_4"], rows)
 
 
-@pytest.mark.skipif(not REAL.is_file(), reason="the real BioTac table is not beside the repo")
 def test_real_data_subsample_selects_by_grouped_cv_and_core_agrees(tmp_path: Path) -> None:
-    table = load_table(REAL, "slipped", "object", "_biotac_", stable_value="0")
-    assert table.X.shape[1] == 72 and set(table.y.tolist()) == {0, 1}
-    # 8 objects, 40 rows each (seeded): small enough for CI.
-    rng = np.random.default_rng(0)
-    objs = rng.choice(sorted(set(table.groups.tolist())), size=8, replace=False)
-    rows = np.concatenate(
-        [rng.permutation(np.flatnonzero(table.groups == o))[:40] for o in sorted(objs)]
-    )
-    X, y, g = table.X[rows], table.y[rows], table.groups[rows]
+    # 8 real objects, 40 grasps each (tests/golden/README.md): small enough for CI.
+    table = load_table(SAMPLE, "slipped", "object", "_biotac_", stable_value="0")
+    assert table.X.shape == (320, 72) and set(table.y.tolist()) == {0, 1}
+    assert len(set(table.groups.tolist())) == 8
+    X, y, g = table.X, table.y, table.groups
     grid = SelectGrid(
         compressions=("none", "quantile", "woe"),
         projections=(("pls", 4), ("pca", 4)),
