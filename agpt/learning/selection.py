@@ -44,9 +44,15 @@ class SelectGrid:
     candidates' out-of-fold scores are combined (``combine``): ``stack`` = non-negative
     L2-penalised logistic regression of the label on the standardised scores, keeping at most
     ``max_members`` (Breiman's stacking: a weighted product of the mixtures' likelihood
-    ratios, an ensemble of Gaussian mixtures); ``best`` = the single best candidate. With
-    ``calibrate`` the combined score is mapped to a log-odds of stable by a logistic fit on the
-    same out-of-fold scores (Platt): each training set's selection ends on one scale."""
+    ratios, an ensemble of Gaussian mixtures); ``best`` = the single best candidate; ``auto``
+    = whichever of the two (and, with mode auto, of density and ratio) scores the higher ROC
+    AUC when the combining itself is cross-validated over the same folds (the weights or the
+    best candidate chosen on the other folds' out-of-fold scores, then applied to the fold's).
+    A stack fitted and judged on the same scores is optimistic: on a few objects it fits their
+    particulars, and on the simulated sets (nine training objects) the single best candidate
+    generalises better. With ``calibrate`` the combined score is mapped to a log-odds of stable
+    by a logistic fit on the same out-of-fold scores (Platt): each training set's selection
+    ends on one scale."""
 
     compressions: tuple[str, ...] = ("none", "quantile", "woe")
     projections: tuple[tuple[str, int], ...] = (
@@ -65,7 +71,7 @@ class SelectGrid:
     covariance_types: tuple[str, ...] = ("full", "diag")
     #: Above this many features the unprojected mixtures are not tried.
     max_unprojected_dim: int = 40
-    combine: str = "stack"  # stack | best
+    combine: str = "auto"  # auto | stack | best
     max_members: int = 8
     #: L2 penalty on the stacking weights (per row of the mean log-loss; scores standardised).
     stack_penalty: float = 1e-2
@@ -105,8 +111,10 @@ def select(est: Any, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None) ->
 
     t0 = time.perf_counter()
     grid = est.select_grid
-    if grid.combine not in ("stack", "best"):
-        raise ValueError(f"select_grid.combine={grid.combine!r}: expected 'stack' or 'best'")
+    if grid.combine not in ("auto", "stack", "best"):
+        raise ValueError(
+            f"select_grid.combine={grid.combine!r}: expected 'auto', 'stack' or 'best'"
+        )
     if est.select_metric not in ("pooled", "mean_fold"):
         raise ValueError(f"select_metric={est.select_metric!r}: expected pooled or mean_fold")
     n_folds = est.select_folds
@@ -195,22 +203,39 @@ def select(est: Any, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None) ->
         raise ValueError(
             "model selection: no setting could be scored (too few samples of a class per fold)"
         )
-    # (3) combine, per mode; the mode with the better combined out-of-fold AUC wins.
-    combos = {}
-    for m in modes:
-        cands = [st for (st, mm) in oof if mm == m]
-        if cands:
-            combos[m] = combine(
-                cands,
-                [oof[(st, m)] for st in cands],
-                y,
-                how=grid.combine,
-                max_members=grid.max_members,
-                penalty=grid.stack_penalty,
-                calibrate=grid.calibrate,
+    # (3) combine, per mode and way; the pair whose combining scores the higher ROC AUC when
+    # it is cross-validated itself wins (with one way and one mode there is nothing to choose).
+    hows = ("stack", "best") if grid.combine == "auto" else (grid.combine,)
+    pairs = [(m, how) for m in modes for how in hows if any(mm == m for _, mm in oof)]
+    cands = {m: [st for (st, mm) in oof if mm == m] for m in modes}
+
+    def combined(m: str, how: str, rows: np.ndarray | None = None) -> dict[str, Any]:
+        return combine(
+            range(len(cands[m])),
+            [oof[(st, m)] if rows is None else oof[(st, m)][rows] for st in cands[m]],
+            y if rows is None else y[rows],
+            how=how,
+            max_members=grid.max_members,
+            penalty=grid.stack_penalty,
+            calibrate=grid.calibrate,
+        )
+
+    def crossvalidated(m: str, how: str) -> float:
+        out = np.full(len(y), np.nan)
+        for tr, te in folds:
+            c = combined(m, how, tr)
+            out[te] = c["bias"] + sum(
+                w * oof[(cands[m][i], m)][te]
+                for i, w in zip(c["settings"], c["weights"], strict=True)
             )
-    mode = max(combos, key=lambda m: combos[m]["cv_auc"])
+        return auc_of(out)
+
+    honest = {p: crossvalidated(*p) for p in pairs} if len(pairs) > 1 else {}
+    # A NaN (a fold without both classes) never wins.
+    mode, how = max(pairs, key=lambda p: np.nan_to_num(honest.get(p, 0.0), nan=-np.inf))
+    combos = {m: combined(m, h) for m, h in pairs if h == how}
     combo = combos[mode]
+    combo["settings"] = [cands[mode][i] for i in combo["settings"]]
     est.mode_ = mode
 
     # Fit the chosen members on every row (one input stage per distinct transform).
@@ -247,7 +272,8 @@ def select(est: Any, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None) ->
             for st, w in zip(combo["settings"], combo["weights"], strict=True)
         ],
         "bias": combo["bias"],
-        "combine": grid.combine,
+        "combine": how,
+        "combine_cv_auc": {f"{m} {h}": v for (m, h), v in honest.items()},
         "calibrated": grid.calibrate,
         "mode": mode,
         "cv_auc": combo["cv_auc"],

@@ -228,7 +228,7 @@ def _small_grid(**kw: object) -> object:
 
 def test_selection_stacks_grouped_cv_candidates_and_core_agrees(tmp_path: Path) -> None:
     X, y, groups = _data(10, n=400)
-    grid = _small_grid()
+    grid = _small_grid(combine="stack")
     est = StabilityEstimator(
         mode="auto", select=True, select_folds=3, select_grid=grid, select_seconds=1e9
     ).fit(X, y, groups=groups)  # type: ignore[arg-type]
@@ -258,6 +258,37 @@ def test_selection_stacks_grouped_cv_candidates_and_core_agrees(tmp_path: Path) 
     far = np.vstack([X, X[:5] * 50.0, X[:5] * -2.0])
     assert_rel_close(core.score_batch(np.ascontiguousarray(far)), est.score(far), 1e-9)
     assert core.metrics["selection"]["label"] == sel["label"]
+
+
+def test_auto_combine_picks_the_cross_validated_best_way_and_mode() -> None:
+    """combine="auto" (the default) cross-validates the combining itself: for each mode, the
+    stack and the single best candidate are chosen on the other folds' out-of-fold scores and
+    scored on the fold's; the pair with the higher AUC is the one fitted."""
+    X, y, groups = _data(10, n=400)
+    est = StabilityEstimator(
+        mode="auto", select=True, select_folds=3, select_grid=_small_grid(), select_seconds=1e9
+    ).fit(X, y, groups=groups)
+    sel = est.selection_
+    honest = sel["combine_cv_auc"]
+    assert set(honest) == {"density stack", "density best", "ratio stack", "ratio best"}
+    assert all(0.5 < v <= 1.0 for v in honest.values())
+    assert f"{sel['mode']} {sel['combine']}" == max(honest, key=honest.get)
+    if sel["combine"] == "best":
+        assert len(est.members_) == 1
+    # One way asked for: the mode is still chosen on the cross-validated combining.
+    stack = StabilityEstimator(
+        mode="auto",
+        select=True,
+        select_folds=3,
+        select_grid=_small_grid(combine="stack"),
+        select_seconds=1e9,
+    ).fit(X, y, groups=groups)
+    assert set(stack.selection_["combine_cv_auc"]) == {"density stack", "ratio stack"}
+    assert stack.selection_["combine"] == "stack"
+    with pytest.raises(ValueError, match="select_grid.combine='mean'"):
+        StabilityEstimator(select=True, select_grid=_small_grid(combine="mean")).fit(
+            X, y, groups=groups
+        )
 
 
 def test_calibrated_selection_scores_are_log_odds() -> None:
