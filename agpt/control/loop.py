@@ -29,14 +29,23 @@ import numpy as np
 from agpt.control.config import ControllerConfig
 from agpt.control.fsm import GraspMachine
 from agpt.control.grip import GripLaw
+from agpt.control.grip_drive import ForceDrive
+from agpt.control.load import LoadCue
 from agpt.control.runlog import TIMING_STAGES, TickLog
-from agpt.control.safety import CLAMP_FLOOR, CLAMP_FORCE, SafetyLayer
+from agpt.control.safety import CLAMP_FLOOR, CLAMP_FORCE, Command, SafetyLayer, tactile_watchdog
 from agpt.control.slip import SkinSlip
 from agpt.control.states import STATE_CODES, State
 from agpt.control.summary import EpisodeSummary, summarize
 from agpt.core import ModelError, TickEngine
 from agpt.features import FeaturePipeline
-from agpt.hardware.base import N_TAXELS, TAXEL_COLS, TAXEL_ROWS, UNITS_MAX, GripperStatus, Pose
+from agpt.hardware.base import (
+    N_TAXELS,
+    UNITS_MAX,
+    GripperState,
+    GripperStatus,
+    Pose,
+    TactileFrame,
+)
 from agpt.hardware.errors import HardwareError
 from agpt.hardware.tactile import Calibration
 
@@ -104,17 +113,11 @@ class Controller:
         self._pose = np.zeros(7)
         self._last_pose = Pose(t_s=0.0)  # stands in when the arm cannot be read (a fault)
         self._abs_ds = np.zeros(N_TAXELS)
-        self._slip_step_tick = -(10**9)  # the tick of the grip's last step on such a slip
         # Per-pad views of the calibrated taxels, made once (slicing per tick makes objects).
         self._pad0 = self.features.taxels[: N_TAXELS // 2]
         self._pad1 = self.features.taxels[N_TAXELS // 2 :]
-        # Row position (mm, down the rows) of each pad taxel, for the pressure centroids.
-        rows = np.arange(TAXEL_ROWS * TAXEL_COLS) // TAXEL_COLS  # row-major taxel order
-        self._row_mm = (rows - (TAXEL_ROWS - 1) / 2.0) * self.cfg.taxel_pitch_mm
-        self._load_alpha = min(1.0, self.cfg.period_s / self.cfg.load_filter_s)
-        self._centroid_mm = 0.0  # filtered mean centroid of both pads (valid once in contact)
-        self._centroid_valid = False
-        self._centroid_ref_mm = 0.0  # its place before the lift (tracked in INITIAL_GRASP)
+        self.load = LoadCue(self.cfg, self._pad0, self._pad1)
+        self.drive = ForceDrive(self.cfg, self.grip, self.slip, self.load, self._policy_force)
         self._sent: tuple[int, int, int] | None = None
         self._arm_version = 0
         self._held_once = False
@@ -182,14 +185,7 @@ class Controller:
         t1 = clock()
 
         # Watchdog and device faults.
-        if frame is None:
-            if self.tick_index * cfg.period_s * 1000.0 > cfg.watchdog_ms:
-                fault = fault or f"no tactile frame within {cfg.watchdog_ms:.0f} ms of start"
-        elif (i.t_s - frame.t_s) * 1000.0 > cfg.watchdog_ms:
-            fault = fault or (
-                f"tactile stream stale: last frame {1000.0 * (i.t_s - frame.t_s):.0f} ms old "
-                f"(watchdog {cfg.watchdog_ms:.0f} ms)"
-            )
+        fault = fault or tactile_watchdog(frame, i.t_s, self.tick_index, cfg)
         if gs is not None and gs.error_code != 0:
             fault = fault or f"gripper reports fault code {gs.error_code}"
 
@@ -215,42 +211,18 @@ class Controller:
 
         # 4. guard inputs, then the state machine
         p0, p1 = float(self._pad0.sum()), float(self._pad1.sum())
-        i.pad_counts = (p0, p1)
-        if min(p0, p1) > cfg.contact_counts:
-            if i.contact_run == 0:
-                i.touch_opening = fsm.measured_opening  # where this contact run began
-            i.contact_run += 1
-        else:
-            i.contact_run = 0
-        i.touched = max(p0, p1) > cfg.contact_counts
-        in_hold = fsm.state in _HOLDING
-        i.lost_run = i.lost_run + 1 if in_hold and max(p0, p1) < cfg.lost_counts else 0
+        holding = fsm.state in _HOLDING
+        i.count_contact(p0, p1, fsm.measured_opening, holding, cfg.contact_counts, cfg.lost_counts)
         # The carried-load cue: the grip law's load estimate (and, opt-in, the grounded guard).
-        self._update_load_cue(p0, p1, arm_moving)
+        self.load.update(i, fsm.state, p0, p1, arm_moving)
         margin = self.stability_margin()
         np.abs(self.features.delta_taxels, out=self._abs_ds)
         max_ds = float(self._abs_ds.max())
-        if self._force_mode and fsm.state in _HOLDING:
-            # A margin just under the threshold is no call to squeeze harder: the estimator
-            # calls grasps firmer than any demonstration slightly unstable too.
-            margin += cfg.margin_deadband
-            if self.slip.update(
-                self.features.taxels, self.features.delta_taxels, self.grip.force_n, i.load_shift_mm
-            ):
-                margin = min(margin, -1.0)  # a slip, whatever the estimator says
-            if self.slip.reanchor:
-                # The object slid in the fingers: the pads' pressure centroids sit somewhere
-                # else on it now, and their offset is no load. The load estimate carries on
-                # from its value before the slip.
-                self._centroid_ref_mm = self._centroid_mm - self.slip.shift_at_slip
-        i.margin = margin
-        if margin < 0.0:
-            i.unstable_run += 1
-            i.stable_run = 0
-        else:
-            i.stable_run += 1
-            i.unstable_run = 0
-        i.quiet_run = i.quiet_run + 1 if max_ds < cfg.quiet_ds_counts else 0
+        if self._force_mode and holding:
+            margin = self.drive.margin(
+                margin, self.features.taxels, self.features.delta_taxels, i.load_shift_mm
+            )
+        i.count_margin(margin, max_ds, cfg.quiet_ds_counts)
         i.grasp_opening = float(out[3])
         i.gripper_moving = gs is not None and gs.status in _MOVING
         i.fingers_open = fsm.measured_opening >= fsm.pregrasp_opening - cfg.open_tolerance_units
@@ -269,7 +241,7 @@ class Controller:
             self._held_once = True
             be.on_hold()
         if self._force_mode:
-            self._grip_update(before, margin)
+            self.drive.update(fsm, before, margin, self._grip_force_n, self.tick_index, out)
         t4 = clock()
 
         # 5. control law and safety
@@ -327,7 +299,7 @@ class Controller:
         t6 = clock()
 
         # 7. record
-        self._record(frame, gs, pose, cmd, sent, (t0, t1, t2, t3, t4, t5, t6))
+        self._record(frame, gs, cmd, sent, (t0, t1, t2, t3, t4, t5, t6))
         for cb in self.on_tick:
             cb(self)
         self.tick_index += 1
@@ -368,78 +340,6 @@ class Controller:
             return sp.opening
         return target
 
-    def _grip_update(self, before: State, margin: float) -> None:
-        """Real-time. Feed the grip law from contact to release; start it at the first hold,
-        tell it of slips (entering ADAPT, or a new unstable run while adapting)."""
-        st, grip, i = self.fsm.state, self.grip, self.fsm.inputs
-        if st is State.APPROACH and before is not State.APPROACH:
-            grip.reset()
-            return
-        if st is State.LIFT and not grip.active:
-            grip.start(self._grip_force_n)  # the initial grasp's force carries the lift
-        if st in _CARRYING and not grip.coupled:
-            grip.couple(self._grip_force_n, i.load_shift_mm)  # lifted: the load is on the pads
-        new_run = i.unstable_run == self.cfg.unstable_ticks
-        if st is State.ADAPT and before is not State.ADAPT:
-            grip.enter_adapt()
-        carrying = st is State.LIFT or st in _CARRYING
-        slip = self.slip
-        if slip.event and carrying:
-            # The skin showed the slip: step at once, without waiting for the debounce (the
-            # catch-up people make comes about 70 ms after a slip; Johansson & Westling 1984).
-            grip.slip(self._grip_force_n, i.load_shift_mm, i.t_s, slip.severity(), slip.continuing)
-            self._slip_step_tick = self.tick_index
-        elif (
-            (st is State.ADAPT and before is not State.ADAPT)
-            or (new_run and (st is State.LIFT or st is State.ADAPT))
-        ) and self.tick_index - self._slip_step_tick > self.cfg.unstable_ticks:
-            # A debounced instability the skin's step has not already answered.
-            grip.slip(self._grip_force_n, i.load_shift_mm, i.t_s)
-        if st is State.ADAPT and self._policy_force and self.cfg.policy_in_adapt:
-            grip.follow(self._grip_force_n + float(self.out[2]))
-        if st is State.ADAPT and margin < 0.0:
-            grip.tighten()
-        if st is State.INITIAL_GRASP or st is State.LIFT or st in _CARRYING:
-            relax = st is State.HOLD and margin >= 0.0
-            grip.update(
-                self.fsm.measured_opening,
-                self._grip_force_n,
-                i.load_shift_mm,
-                relax=relax,
-                still=self.slip.stat < self.cfg.slip_stat,
-            )
-        if st is State.INITIAL_GRASP and grip.knee_found:
-            # Position control to the generator's opening: the knee caps its force limit.
-            cap = grip.force_units_at(grip.cap_n)
-            self.fsm.setpoint.force = min(self.fsm.setpoint.force, cap)
-
-    def _update_load_cue(self, p0: float, p1: float, arm_moving: bool) -> None:
-        """Real-time. Is the object carried? The mean pad pressure centroid (down the rows),
-        filtered, against its place before the lift; counts the ticks it sits above it."""
-        i, cfg, st = self.fsm.inputs, self.cfg, self.fsm.state
-        if min(p0, p1) > cfg.contact_counts:
-            c0 = float(np.dot(self._pad0, self._row_mm)) / p0
-            c1 = float(np.dot(self._pad1, self._row_mm)) / p1
-            c = 0.5 * (c0 + c1)
-            if self._centroid_valid:
-                self._centroid_mm += self._load_alpha * (c - self._centroid_mm)
-            else:
-                self._centroid_mm, self._centroid_valid = c, True
-        else:
-            self._centroid_valid = False  # re-seeded at the next contact
-        if st is State.INITIAL_GRASP or st is State.CLOSING:
-            self._centroid_ref_mm = self._centroid_mm  # the object rests on the table here
-            i.load_shift_mm = 0.0
-        elif self._centroid_valid:
-            i.load_shift_mm = self._centroid_mm - self._centroid_ref_mm
-        unloaded = (
-            st in _CARRYING
-            and self._centroid_valid
-            and not arm_moving
-            and i.load_shift_mm <= -cfg.unloaded_shift_mm
-        )
-        i.unloaded_run = i.unloaded_run + 1 if unloaded else 0
-
     def _calibrate(self, counts: np.ndarray) -> None:
         self._cal_frames[self._cal_n] = counts
         self._cal_n += 1
@@ -453,58 +353,40 @@ class Controller:
             self.slip.calibrate(cal)
 
     def _record(
-        self, frame: Any, gs: Any, pose: Pose, cmd: Any, sent: int, t: tuple[int, ...]
+        self,
+        frame: TactileFrame | None,
+        gs: GripperState | None,
+        cmd: Command,
+        sent: int,
+        t: tuple[int, int, int, int, int, int, int],
     ) -> None:
-        log = self.log
+        """Real-time. The tick's row; on the simulator also the heaviest mass held intact."""
+        log, fsm = self.log, self.fsm
         if log.full:
             return
-        k = log.n
-        f, n = log.f64, log.i64
-        f["timestamp"][k] = self.fsm.inputs.t_s
-        n["frame_index"][k] = self.tick_index
-        if frame is not None:
-            log.tactile[k] = frame.counts
-            n["observation.tactile_seq"][k] = frame.seq
-            n["observation.tactile_t_us"][k] = frame.t_us
-        if gs is not None:
-            f["observation.opening"][k] = gs.opening
-            f["observation.force"][k] = gs.force
-            f["observation.force_n"][k] = gs.force_n
-            n["observation.gripper_status"][k] = int(gs.status)
-            n["observation.error_code"][k] = gs.error_code
-        log.pose[k] = self._pose
-        out = self.out
-        f["core.score"][k] = out[0]
-        f["core.margin"][k] = out[1]
-        f["core.policy_dtheta"][k] = out[2]
-        f["core.grasp_opening"][k] = out[3]
-        f["setpoint.opening"][k] = self.fsm.setpoint.opening
-        n["action.opening"][k] = cmd.opening
-        n["action.speed"][k] = cmd.speed
-        n["action.force"][k] = cmd.force
-        n["action.sent"][k] = sent
-        n["safety.clamped"][k] = cmd.clamped
-        n["fsm.state"][k] = STATE_CODES[self.fsm.state]
-        n["arm.moving"][k] = int(self.fsm.inputs.arm_moving)
-        t0, t1, t2, t3, t4, t5, t6 = t
-        f["timing.read_us"][k] = (t1 - t0) / 1e3
-        f["timing.features_us"][k] = (t2 - t1) / 1e3
-        f["timing.core_us"][k] = (t3 - t2) / 1e3
-        f["timing.fsm_us"][k] = (t4 - t3) / 1e3
-        f["timing.safety_us"][k] = (t5 - t4) / 1e3
-        f["timing.write_us"][k] = (t6 - t5) / 1e3
-        f["timing.compute_us"][k] = (t5 - t1) / 1e3
-        if log.sim_columns:
-            truth = self.backend.truth()
-            for name in log.sim_columns:
-                f[name][k] = truth[name]
+        truth = self.backend.truth() if log.sim_columns else None
+        log.record(
+            fsm.inputs.t_s,
+            self.tick_index,
+            frame,
+            gs,
+            self._pose,
+            self.out,
+            fsm.setpoint.opening,
+            cmd,
+            sent,
+            STATE_CODES[fsm.state],
+            fsm.inputs.arm_moving,
+            t,
+            truth,
+        )
+        if truth is not None:
             carried = truth.get("sim.contact", 0.0) > 0.5 and not truth.get("sim.on_table", 0.0)
-            if self.fsm.state in _HOLDING and carried:
+            if fsm.state in _HOLDING and carried:
                 mass = truth.get("sim.mass_g")
                 intact = not truth.get("sim.dropped", 0.0) and not truth.get("sim.crushed", 0.0)
                 if mass is not None and intact:
                     self._max_mass_held_g = max(self._max_mass_held_g or 0.0, mass)
-        log.n = k + 1
 
     # -- whole episodes -------------------------------------------------------------------------
     def run(

@@ -8,10 +8,13 @@ filled part to a writer.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 import numpy.typing as npt
 
-from agpt.hardware.base import N_TAXELS
+from agpt.control.safety import Command
+from agpt.hardware.base import N_TAXELS, GripperState, TactileFrame
 
 SCALARS_F64 = (
     "timestamp",
@@ -72,6 +75,66 @@ class TickLog:
     @property
     def full(self) -> bool:
         return self.n >= self.capacity
+
+    def record(
+        self,
+        t_s: float,
+        tick: int,
+        frame: TactileFrame | None,
+        gs: GripperState | None,
+        pose: npt.NDArray[np.float64],
+        out: npt.NDArray[np.float64],
+        setpoint_opening: float,
+        cmd: Command,
+        sent: int,
+        state_code: int,
+        arm_moving: bool,
+        stamps_ns: tuple[int, int, int, int, int, int, int],
+        truth: Mapping[str, float] | None = None,
+    ) -> None:
+        """Real-time. Fill row ``n`` (the caller checks :attr:`full`): what was read (``frame``,
+        ``gs``: None when a read failed), the core's ``out``, the command as sent, the stage
+        clock readings ``stamps_ns`` (before reading, then after each of the six stages) and,
+        with sim columns, this tick's ``truth``."""
+        k = self.n
+        f, n = self.f64, self.i64
+        f["timestamp"][k] = t_s
+        n["frame_index"][k] = tick
+        if frame is not None:
+            self.tactile[k] = frame.counts
+            n["observation.tactile_seq"][k] = frame.seq
+            n["observation.tactile_t_us"][k] = frame.t_us
+        if gs is not None:
+            f["observation.opening"][k] = gs.opening
+            f["observation.force"][k] = gs.force
+            f["observation.force_n"][k] = gs.force_n
+            n["observation.gripper_status"][k] = int(gs.status)
+            n["observation.error_code"][k] = gs.error_code
+        self.pose[k] = pose
+        f["core.score"][k] = out[0]
+        f["core.margin"][k] = out[1]
+        f["core.policy_dtheta"][k] = out[2]
+        f["core.grasp_opening"][k] = out[3]
+        f["setpoint.opening"][k] = setpoint_opening
+        n["action.opening"][k] = cmd.opening
+        n["action.speed"][k] = cmd.speed
+        n["action.force"][k] = cmd.force
+        n["action.sent"][k] = sent
+        n["safety.clamped"][k] = cmd.clamped
+        n["fsm.state"][k] = state_code
+        n["arm.moving"][k] = int(arm_moving)
+        t0, t1, t2, t3, t4, t5, t6 = stamps_ns
+        f["timing.read_us"][k] = (t1 - t0) / 1e3
+        f["timing.features_us"][k] = (t2 - t1) / 1e3
+        f["timing.core_us"][k] = (t3 - t2) / 1e3
+        f["timing.fsm_us"][k] = (t4 - t3) / 1e3
+        f["timing.safety_us"][k] = (t5 - t4) / 1e3
+        f["timing.write_us"][k] = (t6 - t5) / 1e3
+        f["timing.compute_us"][k] = (t5 - t1) / 1e3
+        if truth is not None:
+            for name in self.sim_columns:
+                f[name][k] = truth[name]
+        self.n = k + 1
 
     def columns(self, start: int = 0, stop: int | None = None) -> dict[str, np.ndarray]:
         """Views of rows [start, stop) of every column (no copies)."""

@@ -6,6 +6,8 @@
 * opening corrections rate-limited while holding and adapting;
 * all values inside the device's 0..1000 range.
 
+The tactile watchdog (:func:`tactile_watchdog`) names a stream gone stale, which faults the tick.
+
 It reports what it clamped, so that a hold which stays unstable with the policy pushing against a
 limit is visible in the log and the summary instead of hidden.
 """
@@ -18,7 +20,7 @@ from dataclasses import dataclass
 from agpt.control.config import ControllerConfig
 from agpt.control.fsm import Setpoint
 from agpt.control.states import State
-from agpt.hardware.base import UNITS_MAX
+from agpt.hardware.base import UNITS_MAX, TactileFrame
 
 # States in which the fingers hold the object: the floor and the rate limit apply.
 _GRASPING = frozenset({State.INITIAL_GRASP, State.LIFT, State.HOLD, State.ADAPT})
@@ -93,3 +95,17 @@ class SafetyLayer:
         cmd.force = min(UNITS_MAX, max(1, force))
         cmd.clamped = bits
         return cmd
+
+
+def tactile_watchdog(frame: TactileFrame | None, t_s: float, tick: int, c: ControllerConfig) -> str:
+    """Real-time. The watchdog's fault reason at ``t_s`` with the newest ``frame`` (None: none
+    yet), "" when the stream is fresh. Formats a string only on a fault."""
+    if frame is None:
+        if tick * c.period_s * 1000.0 > c.watchdog_ms:
+            return f"no tactile frame within {c.watchdog_ms:.0f} ms of start"
+    elif (t_s - frame.t_s) * 1000.0 > c.watchdog_ms:
+        return (
+            f"tactile stream stale: last frame {1000.0 * (t_s - frame.t_s):.0f} ms old "
+            f"(watchdog {c.watchdog_ms:.0f} ms)"
+        )
+    return ""

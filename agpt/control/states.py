@@ -68,6 +68,39 @@ class TickInputs:
     def ticks_in_state(self) -> int:
         return self.tick - self.state_tick
 
+    def count_contact(
+        self,
+        p0: float,
+        p1: float,
+        opening: float,
+        holding: bool,
+        contact_counts: float,
+        lost_counts: float,
+    ) -> None:
+        """Real-time. The pad runs from this tick's pad sums ``p0``, ``p1`` (calibrated counts)
+        at the measured ``opening``; ``holding``: the object should be in the fingers."""
+        self.pad_counts = (p0, p1)
+        if min(p0, p1) > contact_counts:
+            if self.contact_run == 0:
+                self.touch_opening = opening  # where this contact run began
+            self.contact_run += 1
+        else:
+            self.contact_run = 0
+        self.touched = max(p0, p1) > contact_counts
+        self.lost_run = self.lost_run + 1 if holding and max(p0, p1) < lost_counts else 0
+
+    def count_margin(self, margin: float, max_ds: float, quiet_ds_counts: float) -> None:
+        """Real-time. The stability runs from this tick's ``margin``, the quiet run from its
+        largest taxel change ``max_ds`` (counts)."""
+        self.margin = margin
+        if margin < 0.0:
+            self.unstable_run += 1
+            self.stable_run = 0
+        else:
+            self.stable_run += 1
+            self.unstable_run = 0
+        self.quiet_run = self.quiet_run + 1 if max_ds < quiet_ds_counts else 0
+
 
 @dataclass(frozen=True, slots=True)
 class Transition:
