@@ -1,8 +1,9 @@
 """Driver for the EG2-4B1 over its own framed serial protocol, behind the Gripper contract.
 
-The second transport next to :mod:`agpt.hardware.eg2` (Modbus RTU). Same contract, same
-configuration (:class:`~agpt.hardware.eg2.EG2Config`: attempt timeout, retries, call budget,
-connect budget, ``raise_on_fault``, ``stop_on_disconnect``), same typed errors:
+The second transport next to :mod:`agpt.hardware.eg2` (Modbus RTU). Same contract, same base
+(:class:`~agpt.hardware.serial_gripper.SerialGripper`), same configuration
+(:class:`~agpt.hardware.serial_gripper.EG2Config`: attempt timeout, retries, call budget, connect
+budget, ``raise_on_fault``, ``stop_on_disconnect``), same typed errors:
 
 * ``command(opening, speed, force)`` is ONE request, chosen by the profile's rules
   (:class:`~agpt.hardware.profiles.FramedGripperProfile`) from the set-points and the last state
@@ -37,8 +38,7 @@ from typing import Any
 
 import serial
 
-from agpt.hardware.base import Gripper, GripperCommand, GripperState
-from agpt.hardware.eg2 import EG2Config
+from agpt.hardware.base import GripperCommand, GripperState
 from agpt.hardware.eg2_frame import (
     OVERHEAD,
     Frame,
@@ -47,14 +47,13 @@ from agpt.hardware.eg2_frame import (
     u16le,
 )
 from agpt.hardware.errors import (
-    DeviceDisconnected,
     DeviceFault,
     DeviceTimeout,
     FramingError,
     HardwareError,
 )
-from agpt.hardware.gripper_port import close_gripper_serial, open_gripper_serial
-from agpt.hardware.profiles import EG2_4B1, FaultInfo, FramedGripperProfile
+from agpt.hardware.profiles import EG2_4B1, FramedGripperProfile
+from agpt.hardware.serial_gripper import EG2Config, Retry, SerialGripper
 
 #: Data bytes of the replies (0x41 and the action replies: public driver; 0x14: inferred).
 RUN_STATE_LEN = 7  # status u8, fault u8, temperature u8, opening u16, force set-point u16
@@ -82,12 +81,17 @@ class RunState:
     force_threshold: int | None = None
 
 
-class EG2FrameGripper(Gripper):
+class EG2FrameGripper(SerialGripper):
     """An EG2-4B1 on its framed serial protocol (RS-485, 115200 8N1).
 
     ``port`` is a device path (opened here) or an already open serial-like object (used as is, not
     closed by ``disconnect()``). Not thread-safe: one owner makes all calls.
     """
+
+    SLAVE_IDS = range(0, 255)
+    FAULT_CODE_FORMAT = "0x{:02x}"
+    EXTRA_COUNTERS = ("framing_errors", "refusals")
+    profile: FramedGripperProfile
 
     def __init__(
         self,
@@ -98,28 +102,8 @@ class EG2FrameGripper(Gripper):
         config: EG2Config | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        if not 0 <= slave_id <= 254:
-            raise ValueError(f"slave_id {slave_id} outside 0..254")
-        self.port = port
-        self.slave_id = slave_id
-        self.baudrate = baudrate
-        self.profile = profile
-        self.config = config or EG2Config()
-        self.max_force_n = profile.max_force_n
-        self.stroke_mm = profile.stroke_mm
-        self._clock = clock
-        self._serial: Any = None
-        self._owns_serial = False
-        self.counters: dict[str, int] = {
-            "transactions": 0,
-            "timeouts": 0,
-            "framing_errors": 0,
-            "refusals": 0,
-            "retries": 0,
-        }
-        self.last_state: GripperState | None = None
+        super().__init__(port, slave_id, baudrate, profile, config, clock)
         self.last_run_state: RunState | None = None
-        self.last_command: GripperCommand | None = None
         #: The last request sent, as bytes (for logs and tests).
         self.last_request = b""
         self._reads = 0  # read_state() calls, for the run state's period
@@ -133,20 +117,14 @@ class EG2FrameGripper(Gripper):
     def connect(self) -> None:
         if self._serial is not None:
             return
-        self._serial, self._owns_serial = open_gripper_serial(
-            self.port,
-            self.profile,
-            self.baudrate,
-            self.config.attempt_timeout_s,
-            self.config.call_budget_s,
-        )
+        self._open_serial()
         try:
             # The device may still be booting: keep trying for the whole connect budget.
             self.last_state = self._read_state(
                 self.config.connect_budget_s, max_attempts=1000, full=True
             )
         except HardwareError:
-            self._release()
+            self._close_serial()
             raise
 
     def disconnect(self) -> None:
@@ -158,43 +136,13 @@ class EG2FrameGripper(Gripper):
         except HardwareError:
             pass  # the port is going away anyway
         finally:
-            self._release()
-
-    def _release(self) -> None:
-        close_gripper_serial(self._serial, self._owns_serial)
-        self._serial = None
-
-    def __enter__(self) -> EG2FrameGripper:
-        self.connect()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.disconnect()
+            self._close_serial()
 
     # -- transactions --
 
-    @property
-    def port_name(self) -> str:
-        """The port as a user named it (the path, or the serial object's own name)."""
-        if isinstance(self.port, str):
-            return self.port
-        name = getattr(self.port, "port", None)
-        return name if isinstance(name, str) else f"<{type(self.port).__name__}>"
-
-    def _disconnected(self, exc: BaseException | None) -> DeviceDisconnected:
-        if exc is None:
-            detail = "closed"
-        else:
-            detail = f"{type(exc).__module__}.{type(exc).__name__}: {exc}".removeprefix("builtins.")
-        return DeviceDisconnected(
-            f"gripper port {self.port_name} failed ({detail})", self.port_name, "gripper"
-        )
-
-    def _min_attempt_s(self) -> float:
-        """Shortest time in which one round trip can succeed: a run-state read (the longest
-        exchange: a 6-byte request, a 13-byte reply) plus the device turnaround."""
-        wire_bytes = (OVERHEAD + 1 + 4) + (OVERHEAD + 1 + RUN_STATE_LEN)
-        return wire_bytes * 10.0 / self.baudrate + self.profile.turnaround_s / 2
+    def _wire_bytes(self) -> int:
+        # A run-state read (the longest exchange): a 6-byte request, a 13-byte reply.
+        return (OVERHEAD + 1 + 4) + (OVERHEAD + 1 + RUN_STATE_LEN)
 
     def _deadline(self, budget_s: float | None) -> float:
         return time.monotonic() + (self.config.call_budget_s if budget_s is None else budget_s)
@@ -213,22 +161,9 @@ class EG2FrameGripper(Gripper):
             raise HardwareError("EG2FrameGripper is not connected: call connect() first")
         if not ser.is_open:
             raise self._disconnected(None)
-        cfg = self.config
         request = encode_request(self.slave_id, cmd, data)
-        t0 = time.monotonic()
-        min_attempt = self._min_attempt_s()
-        limit = 1 + cfg.retries if max_attempts is None else max_attempts
-        attempts = 0
-        last: HardwareError | None = None
-        while attempts < limit:
-            remaining = deadline - time.monotonic()
-            if attempts and remaining < min_attempt:
-                break  # not enough budget left for a round trip: do not start one
-            if attempts:
-                self.counters["retries"] += 1
-            attempts += 1
-            self.counters["transactions"] += 1
-            attempt_deadline = time.monotonic() + min(cfg.attempt_timeout_s, max(remaining, 0.0))
+
+        def attempt(attempt_deadline: float) -> Frame:
             try:
                 # Drop stale bytes (a late reply to an attempt that already timed out).
                 ser.reset_input_buffer()
@@ -237,20 +172,19 @@ class EG2FrameGripper(Gripper):
                 return read_reply(ser, attempt_deadline, self.slave_id, cmd, data_len)
             except DeviceTimeout as exc:
                 self.counters["timeouts"] += 1
-                last = exc
+                raise Retry(exc) from exc
             except FramingError as exc:
                 self.counters["framing_errors"] += 1
-                last = exc
+                raise Retry(exc) from exc
             except serial.SerialTimeoutException as exc:
                 self.counters["timeouts"] += 1
-                last = DeviceTimeout(f"write to the gripper port timed out: {exc}")
+                err = DeviceTimeout(f"write to the gripper port timed out: {exc}")
+                raise Retry(err) from exc
             except (serial.SerialException, OSError, termios.error) as exc:
                 # The port itself failed (adapter pulled, emulator gone): not worth a retry.
                 raise self._disconnected(exc) from exc
-        assert last is not None
-        elapsed = time.monotonic() - t0
-        message = f"{last} (after {attempts} attempt(s), {elapsed * 1e3:.1f} ms)"
-        raise type(last)(message)
+
+        return self._with_retries(attempt, deadline, max_attempts)
 
     def _action(self, cmd: int, data: bytes = b"") -> None:
         frame = self._transact(cmd, data, ACTION_LEN, self._deadline(None))
@@ -312,12 +246,8 @@ class EG2FrameGripper(Gripper):
 
     # -- Gripper --
 
-    def read_state(self) -> GripperState:
-        state = self._read_state()
-        self.last_state = state
-        if self.config.raise_on_fault and state.faulted:
-            self.raise_fault(state.error_code)
-        return state
+    def _read(self, full: bool) -> GripperState:
+        return self._read_state(full=full)
 
     def plan(
         self, opening: int, speed: int, force: int, state: GripperState | None = None
@@ -388,22 +318,3 @@ class EG2FrameGripper(Gripper):
         if not 0 <= min_opening <= max_opening <= self.profile.units_max:
             raise ValueError("need 0 <= min_opening <= max_opening <= units_max")
         self._action(self.profile.commands.set_limits, u16le(max_opening, min_opening))
-
-    # -- faults --
-
-    def fault_info(self, code: int) -> FaultInfo:
-        """Meaning of the fault bits, from the profile's table."""
-        return self.profile.fault_info(code)
-
-    def raise_fault(self, code: int) -> None:
-        info = self.fault_info(code)
-        hint = "" if info.clearable else " (not clearable by clear_error)"
-        raise DeviceFault(f"gripper fault 0x{code:02x} {info.name}: {info.description}{hint}", code)
-
-    def check_fault(self) -> GripperState:
-        """Read the state and raise DeviceFault if the device reports a fault."""
-        state = self._read_state(full=True)
-        self.last_state = state
-        if state.faulted:
-            self.raise_fault(state.error_code)
-        return state

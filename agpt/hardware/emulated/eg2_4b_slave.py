@@ -33,13 +33,9 @@ from dataclasses import dataclass
 from agpt.hardware.base import Gripper, GripperCommand
 from agpt.hardware.eg2_frame import REQUEST_HEADER, Frame, FrameScanner, encode_reply
 from agpt.hardware.emulated.faults import FaultInjector
-from agpt.hardware.emulated.pty import PtyDevice
+from agpt.hardware.emulated.gripper_slave import FRAME_TIMEOUT_S, GripperSlave
 from agpt.hardware.errors import HardwareError
 from agpt.hardware.profiles import EG2_4B1, FramedGripperProfile
-
-#: A request that stays incomplete this long is dropped (a pty delivers a write in pieces under
-#: load; far longer than the protocol's own character gaps).
-FRAME_TIMEOUT_S = 0.02
 
 
 @dataclass(slots=True)
@@ -65,9 +61,10 @@ class FrameCommand:
     command: GripperCommand | None = None
 
 
-class EG2FrameSlave(PtyDevice):
+class EG2FrameSlave(GripperSlave):
     """The EG2-4B1 protocol served on a pty; ``path`` is what the driver opens."""
 
+    profile: FramedGripperProfile
     thread_name = "eg2-4b-slave"
 
     def __init__(
@@ -80,12 +77,7 @@ class EG2FrameSlave(PtyDevice):
         turnaround_s: float = 0.001,
         baudrate: int | None = None,
     ) -> None:
-        self.device = device
-        self.profile = profile
-        self.slave_id = slave_id
-        self.injector = injector
-        self.turnaround_s = turnaround_s
-        self.baudrate = baudrate or profile.baudrate
+        super().__init__(device, profile, slave_id, injector, turnaround_s, baudrate)
         self.stats = FrameSlaveStats()
         #: Command codes served, for coverage tests.
         self.accesses: Counter[int] = Counter()
@@ -94,7 +86,6 @@ class EG2FrameSlave(PtyDevice):
         self.limits = (profile.units_max, 0)  # (max, min) opening
         self._force_setpoint = 0
         self._scanner = FrameScanner(REQUEST_HEADER)
-        super().__init__()
 
     # -- lifecycle --
 
@@ -137,9 +128,7 @@ class EG2FrameSlave(PtyDevice):
         c = self.profile.commands
         if frame.cmd in (c.read_force, c.run_state, c.read_opening):
             # The state as of the moment the request would have been in on a real wire.
-            wait_s = t_rx + (6 + len(frame.data)) * 10.0 / self.baudrate - time.monotonic()
-            if wait_s > 0:
-                self._stop.wait(wait_s)
+            self._wait_until(t_rx + (6 + len(frame.data)) * 10.0 / self.baudrate)
         reply = self._execute(frame.cmd, frame.data)
         if reply is None:
             self.stats.unknown += 1
@@ -151,20 +140,6 @@ class EG2FrameSlave(PtyDevice):
         self._send(encode_reply(self.slave_id, frame.cmd, reply), t_rx, 6 + len(frame.data))
         if new_id is not None:
             self.slave_id = new_id
-
-    def _send(self, reply: bytes, t_rx: float, request_len: int) -> None:
-        delay_s = self.turnaround_s + (request_len + len(reply)) * 10.0 / self.baudrate
-        payload: bytes = reply
-        if self.injector is not None:
-            out = self.injector.process(reply)
-            if out is None:
-                return
-            extra_s, payload = out
-            delay_s += extra_s
-        wait_s = t_rx + delay_s - time.monotonic()
-        if wait_s > 0 and self._stop.wait(wait_s):
-            return
-        self._pty.write(payload)
 
     # -- the commands --
 

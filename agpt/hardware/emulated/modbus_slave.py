@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 from agpt.hardware.base import Gripper
 from agpt.hardware.emulated.faults import FaultInjector
-from agpt.hardware.emulated.pty import PtyDevice
+from agpt.hardware.emulated.gripper_slave import FRAME_TIMEOUT_S, GripperSlave
 from agpt.hardware.errors import HardwareError
 from agpt.hardware.profiles import EG2_4C2, ModbusGripperProfile
 
@@ -65,11 +65,6 @@ ILLEGAL_DATA_ADDRESS = 0x02
 ILLEGAL_DATA_VALUE = 0x03
 SLAVE_DEVICE_FAILURE = 0x04
 
-#: Inter-frame timeout for the emulator. Modbus says 3.5 character times (0.3 ms at 115200); a pty
-#: under load delivers one write in pieces with far larger gaps, so the emulator waits longer
-#: before it gives up on an incomplete request.
-FRAME_TIMEOUT_S = 0.02
-
 
 class _ModbusError(Exception):
     def __init__(self, code: int) -> None:
@@ -97,9 +92,10 @@ class RegisterWrite:
     values: tuple[int, ...]
 
 
-class EG2ModbusSlave(PtyDevice):
+class EG2ModbusSlave(GripperSlave):
     """The EG2 register map served on a pty; ``path`` is what the driver opens."""
 
+    profile: ModbusGripperProfile
     thread_name = "eg2-slave"
 
     def __init__(
@@ -112,18 +108,12 @@ class EG2ModbusSlave(PtyDevice):
         turnaround_s: float = 0.001,
         baudrate: int | None = None,
     ) -> None:
-        self.device = device
-        self.profile = profile
-        self.slave_id = slave_id
-        self.injector = injector
-        self.turnaround_s = turnaround_s
-        self.baudrate = baudrate or profile.baudrate
+        super().__init__(device, profile, slave_id, injector, turnaround_s, baudrate)
         self.stats = SlaveStats()
         #: (function code, register address) of every register access served, for coverage tests.
         self.accesses: Counter[tuple[int, int]] = Counter()
         #: Every accepted write (after validation), time-stamped, newest last (bounded).
         self.write_log: deque[RegisterWrite] = deque(maxlen=100_000)
-        super().__init__()
         self._setpoints = [0] * profile.setpoint_count
 
     # -- lifecycle --
@@ -204,25 +194,6 @@ class EG2ModbusSlave(PtyDevice):
         reply = rtu_frame(bytes((self.slave_id,)) + reply_pdu)
         self._send(reply, t_rx, len(frame))
         return True
-
-    def _wait_until(self, t: float) -> None:
-        wait_s = t - time.monotonic()
-        if wait_s > 0:
-            self._stop.wait(wait_s)
-
-    def _send(self, reply: bytes, t_rx: float, request_len: int) -> None:
-        delay_s = self.turnaround_s + (request_len + len(reply)) * 10.0 / self.baudrate
-        payload: bytes = reply
-        if self.injector is not None:
-            out = self.injector.process(reply)
-            if out is None:
-                return
-            extra_s, payload = out
-            delay_s += extra_s
-        wait_s = t_rx + delay_s - time.monotonic()
-        if wait_s > 0 and self._stop.wait(wait_s):
-            return
-        self._pty.write(payload)
 
     # -- register semantics --
 
