@@ -1,5 +1,8 @@
 """Backends: where the controller's devices live and how time advances.
 
+The contract is :class:`agpt.hardware.backend.Backend` (below the data layer, so that a recorded
+run replays as one: :class:`agpt.data.replay.ReplayBackend`). Here:
+
 * :class:`SimBackend` -- a :class:`agpt.sim.world.SimWorld`; lock-step (one physics frame per
   tick, as fast as the computer goes); knows where the grasp, lift and place poses are.
 * :class:`HardwareBackend` -- any Gripper / TactileSensor / ArmPose (the EG2 driver, the serial
@@ -8,7 +11,6 @@
 
 from __future__ import annotations
 
-import abc
 import contextlib
 import gc
 import time
@@ -19,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from agpt.hardware.arm_link import ArmLink
+from agpt.hardware.backend import Backend
 from agpt.hardware.base import ArmPose, Gripper, Pose, TactileFrame, TactileSensor
 from agpt.hardware.errors import DeviceDisconnected, HardwareError
 from agpt.hardware.link import GripperLink, LinkConfig, LinkStats
@@ -26,44 +29,6 @@ from agpt.hardware.link import GripperLink, LinkConfig, LinkStats
 if TYPE_CHECKING:
     from agpt.sim.disturbances import Disturbance
     from agpt.sim.world import SimWorld
-
-
-class Backend(abc.ABC):
-    gripper: Gripper
-    tactile: TactileSensor
-    arm: ArmPose
-    #: True when time advances only when the controller says so (simulation).
-    lockstep: bool = False
-    overruns: int = 0
-
-    @abc.abstractmethod
-    def now_s(self) -> float:
-        """The backend's clock (sim time, or monotonic wall time)."""
-
-    @abc.abstractmethod
-    def advance(self, period_s: float) -> None:
-        """End the tick: step the simulation, or sleep until the next tick deadline."""
-
-    def arm_target(self, name: str, lift_mm: float) -> Pose | None:
-        """The pose for "grasp", "lift" or "place"; None when agpt does not move the arm."""
-        return None
-
-    def on_hold(self) -> None:  # noqa: B027 (optional hook, a no-op by default)
-        """Called once when the grasp first reaches HOLD (the sim starts its disturbances)."""
-
-    def truth(self) -> dict[str, float] | None:
-        """Simulator truth as ``sim.`` columns, None on hardware."""
-        return None
-
-    def connect(self) -> None:
-        self.gripper.connect()
-        self.tactile.connect()
-
-    def close(self) -> None:
-        for dev in (self.tactile, self.gripper):
-            # Closing must not hide the error that got us here.
-            with contextlib.suppress(Exception):
-                dev.disconnect()
 
 
 class SimBackend(Backend):

@@ -3,8 +3,9 @@ decisions, offline and deterministic (regression tests, debugging a hardware run
 
     agpt-replay runs/sim_wine_bottle_adapt_seed0      # python -m agpt.control.replay LOG
 
-The recorded observations drive a fresh :class:`~agpt.control.loop.Controller`; its commands are
-recorded, never executed, and compared with what the run sent.
+The recorded observations (:class:`agpt.data.replay.ReplayBackend`, one row per tick) drive a
+fresh :class:`~agpt.control.loop.Controller`; its commands are recorded, never executed, and
+compared with what the run sent.
 """
 
 from __future__ import annotations
@@ -14,72 +15,11 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
-from agpt.control.backend import Backend
 from agpt.control.config import ControllerConfig, load_config
 from agpt.control.loop import Controller
 from agpt.control.summary import EpisodeSummary
 from agpt.core import TickEngine
-from agpt.hardware.base import ArmPose, Pose
-
-
-class _ReplayArm(ArmPose):
-    """The recorded pose, and whether the arm was moving (the guards read it)."""
-
-    def __init__(self, inner: ArmPose, moving: np.ndarray, index: object) -> None:
-        self._inner = inner
-        self._moving = moving
-        self._index = index
-
-    def read_pose(self) -> Pose:
-        return self._inner.read_pose()
-
-    def is_moving(self) -> bool:
-        i = int(self._index.index)  # type: ignore[attr-defined]
-        return bool(self._moving[i]) if 0 <= i < len(self._moving) else False
-
-
-class ReplayControlBackend(Backend):
-    """A recorded run as the controller's backend (lock-step: one row per tick)."""
-
-    lockstep = True
-
-    def __init__(self, path: str | Path, episode: int | None = None) -> None:
-        from agpt.data.reader import read_log
-        from agpt.data.replay import ReplayBackend
-
-        self.replay = ReplayBackend.open(path, episode=episode)
-        self.replay_path = Path(path)
-        table = read_log(path).table
-        ep = table.column("episode_index").to_numpy()
-        chosen = int(ep[0]) if episode is None else episode
-        order = np.flatnonzero(ep == chosen)
-        if "arm.moving" in table.column_names:
-            moving = table.column("arm.moving").to_numpy(zero_copy_only=False)[order]
-        else:
-            moving = np.zeros(len(order), dtype=bool)
-        self.gripper = self.replay.gripper
-        self.tactile = self.replay.tactile
-        self.arm = _ReplayArm(self.replay.arm, moving, self.replay)
-        self._finished = False
-
-    def connect(self) -> None:
-        self.replay.connect()
-        self.replay.tick()
-
-    def now_s(self) -> float:
-        return float(self.replay.t_s)
-
-    def advance(self, period_s: float) -> None:
-        if self.replay.done:
-            self._finished = True  # the last row has been served and stepped
-        else:
-            self.replay.tick()
-
-    @property
-    def done(self) -> bool:
-        return self._finished
+from agpt.data.replay import ReplayBackend
 
 
 def replay_run(
@@ -90,8 +30,8 @@ def replay_run(
     release_at_s: float | None = None,
 ) -> tuple[Controller, EpisodeSummary]:
     """Replay with the run's configuration and task requests (the release time, if any)."""
-    backend = ReplayControlBackend(path)
-    n = len(backend.replay)
+    backend = ReplayBackend.open(path)
+    n = len(backend)
     ctrl = Controller(backend, engine, cfg or ControllerConfig(), max_ticks=n + 16)
     summary = ctrl.run(1e9, release_at_s=release_at_s, stop=lambda c: backend.done)
     return ctrl, summary
@@ -129,11 +69,9 @@ def command_differences(ctrl: Controller) -> list[int]:
     """Frame indices where the replayed controller sent something other than the recorded run
     (or sent where it did not, or did not where it did)."""
     backend = ctrl.backend
-    assert isinstance(backend, ReplayControlBackend)
-    given = {r.frame_index: r for r in backend.replay.compare_commands()}
-    from agpt.data.reader import read_log
-
-    t = read_log(backend.replay_path).table
+    assert isinstance(backend, ReplayBackend)
+    given = {r.frame_index: r for r in backend.compare_commands()}
+    t = backend.table
     sent = t.column("action.sent").to_numpy(zero_copy_only=False)
     frames = t.column("frame_index").to_numpy()
     diffs = [int(f) for f, s in zip(frames, sent, strict=True) if bool(s) != (int(f) in given)]

@@ -1,22 +1,24 @@
 """Replay a recorded run as a read-only backend, tick by tick, deterministically.
 
 The controller talks to devices only through :mod:`agpt.hardware.base`; :class:`ReplayBackend`
-serves one episode of a log through the same three interfaces, so the feature pipeline and the
-decision logic run offline on a recorded sim or hardware run::
+serves one episode of a log through the same three interfaces and is a
+:class:`~agpt.hardware.backend.Backend` (lock-step: one recorded row per tick), so the feature
+pipeline and the decision logic run offline on a recorded sim or hardware run::
 
     backend = ReplayBackend.open("runs/hw-2025-01-10", episode=0)
-    backend.connect()
-    while backend.tick():                      # next recorded row; False after the last one
+    backend.connect()                          # serves the first recorded row
+    while not backend.done:
         frame = backend.tactile.latest()       # the recorded TactileFrame (or None)
         state = backend.gripper.read_state()   # the recorded GripperState
         pose = backend.arm.read_pose()         # the recorded Pose
         opening, speed, force = decide(frame, state, pose)   # any decision logic
         backend.gripper.command(opening, speed, force)  # recorded for comparison, never executed
+        backend.advance(period_s)              # the next row; done after the last one
     diff = backend.compare_commands()          # what was sent then vs now
 
 The controller itself is replayed this way by :mod:`agpt.control.replay` (``agpt-replay``): it
-wraps this backend as the controller's backend and runs ``Controller.step()`` once per row.
-Nothing here moves hardware or integrates physics: the log is the world.
+runs ``Controller.step()`` on this backend once per row. Nothing here moves hardware or
+integrates physics: the log is the world.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import numpy.typing as npt
 import pyarrow as pa
 
 from agpt.data.reader import read_log
+from agpt.hardware.backend import Backend
 from agpt.hardware.base import (
     UNITS_MAX,
     ArmPose,
@@ -44,7 +47,7 @@ from agpt.hardware.errors import HardwareError
 
 
 class ReplayError(HardwareError):
-    """Replay misuse: reading before the first tick, not connected, no such episode."""
+    """Replay misuse: reading before connect() served a row, not connected, no such episode."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,18 +87,31 @@ class _Episode:
         self.a_speed = col("action.speed").astype(np.int64)
         self.a_force = col("action.force").astype(np.int64)
         self.a_sent = col("action.sent").astype(bool)
+        # Whether the arm was moving (the guards read it); logs before the column: never.
+        if "arm.moving" in table.column_names:
+            self.arm_moving = col("arm.moving").astype(bool)
+        else:
+            self.arm_moving = np.zeros(self.n, dtype=bool)
         self.phase = table.column("phase").to_pylist()
 
 
-class ReplayBackend:
+class ReplayBackend(Backend):
     """One episode of a log behind ``.tactile``, ``.gripper`` and ``.arm`` (see module doc)."""
+
+    lockstep = True
+    gripper: ReplayGripper
+    tactile: ReplayTactile
+    arm: ReplayArm
 
     def __init__(
         self, table: pa.Table, *, max_force_n: float = 20.0, stroke_mm: float = 70.0
     ) -> None:
         order = np.argsort(np.asarray(table.column("frame_index").to_numpy()), kind="stable")
-        self._ep = _Episode(table.take(pa.array(order)))
+        #: The episode's rows in frame order, as recorded.
+        self.table = table.take(pa.array(order))
+        self._ep = _Episode(self.table)
         self._i = -1
+        self._finished = False
         self.tactile = ReplayTactile(self)
         self.gripper = ReplayGripper(self, max_force_n=max_force_n, stroke_mm=stroke_mm)
         self.arm = ReplayArm(self)
@@ -123,7 +139,8 @@ class ReplayBackend:
 
     @property
     def done(self) -> bool:
-        return bool(self._i >= self._ep.n - 1)
+        """The last row has been served and its tick ended (:meth:`advance` on it)."""
+        return self._finished
 
     @property
     def t_s(self) -> float:
@@ -136,28 +153,39 @@ class ReplayBackend:
         return str(self._ep.phase[self._i])
 
     def connect(self) -> None:
+        """Connect the devices and serve the first recorded row (a connected device has a
+        state)."""
         self.gripper.connect()
         self.tactile.connect()
+        if self._i < 0 and self._ep.n > 0:
+            self._i = 0
 
     def disconnect(self) -> None:
         self.gripper.disconnect()
         self.tactile.disconnect()
 
-    def tick(self) -> bool:
-        """Advance to the next recorded row; False (and no change) after the last one."""
+    def now_s(self) -> float:
+        """The recorded time of the row being served."""
+        return self.t_s
+
+    def advance(self, period_s: float) -> None:
+        """End the tick: serve the next recorded row (the log keeps its own time, so
+        ``period_s`` is not used); after the last one, :attr:`done`."""
         if self._i + 1 >= self._ep.n:
-            return False
-        self._i += 1
-        return True
+            self._finished = True
+        else:
+            self._i += 1
 
     def rewind(self) -> None:
-        self._i = -1
+        """Back to the first row, the commands given so far forgotten."""
+        self._i = 0 if self._ep.n > 0 else -1
+        self._finished = False
         self.tactile._drained_to = -1
         self.gripper.commands.clear()
 
     def _require_row(self) -> int:
         if self._i < 0:
-            raise ReplayError("replay: call tick() before reading (no row served yet)")
+            raise ReplayError("replay: call connect() before reading (no row served yet)")
         return self._i
 
     # -- the recorded run ----------------------------------------------------------------------
@@ -274,7 +302,8 @@ class ReplayGripper(Gripper):
 
 
 class ReplayArm(ArmPose):
-    """The recorded end-effector pose (read-only: ``move_to`` raises NotImplementedError)."""
+    """The recorded end-effector pose and whether the arm was moving (read-only: ``move_to``
+    raises NotImplementedError)."""
 
     def __init__(self, backend: ReplayBackend) -> None:
         self._b = backend
@@ -285,3 +314,6 @@ class ReplayArm(ArmPose):
         return Pose(
             t_s=float(self._b._ep.timestamp[i]), position_m=p[:3].copy(), quat_wxyz=p[3:].copy()
         )
+
+    def is_moving(self) -> bool:
+        return bool(self._b._ep.arm_moving[self._b._require_row()])

@@ -11,11 +11,13 @@ from agpt.data.reader import read_log
 from agpt.data.recorder import RunRecorder, tick_row
 from agpt.data.replay import ReplayBackend, ReplayError
 from agpt.demo.trial import TrialResult
+from agpt.hardware.backend import Backend
 from agpt.hardware.base import ArmPose, Gripper, TactileSensor
 
 
 def test_replay_reproduces_every_observation(trial_log: Path, tmp_path: Path) -> None:
     backend = ReplayBackend.open(trial_log)
+    assert isinstance(backend, Backend) and backend.lockstep
     assert isinstance(backend.gripper, Gripper)
     assert isinstance(backend.tactile, TactileSensor)
     assert isinstance(backend.arm, ArmPose)
@@ -23,7 +25,7 @@ def test_replay_reproduces_every_observation(trial_log: Path, tmp_path: Path) ->
     # Re-record what the replay serves, through the same recorder, with the recorded commands.
     out = tmp_path / "again"
     with RunRecorder(out) as rec:
-        while backend.tick():
+        while not backend.done:
             frame = backend.tactile.latest()
             state = backend.gripper.read_state()
             pose = backend.arm.read_pose()
@@ -31,8 +33,9 @@ def test_replay_reproduces_every_observation(trial_log: Path, tmp_path: Path) ->
             row = tick_row(
                 frame=frame, state=state, pose=pose, command=cmd, sent=sent, phase=backend.phase
             )
-            row["timestamp"] = backend.t_s
+            row["timestamp"] = backend.now_s()
             rec.append(row)
+            backend.advance(0.00625)
     original = read_log(trial_log).table
     replayed = read_log(out).table
     assert replayed.num_rows == original.num_rows > 100
@@ -47,16 +50,22 @@ def test_replay_reproduces_every_observation(trial_log: Path, tmp_path: Path) ->
 
 def test_replay_records_commands_and_drains_frames_once(trial_log: Path) -> None:
     backend = ReplayBackend.open(trial_log, episode=0)
-    with pytest.raises(ReplayError, match="tick"):
-        backend.connect()
+    with pytest.raises(ReplayError, match="connect"):
+        backend.arm.read_pose()  # no row before connect()
+    with pytest.raises(ReplayError, match="not connected"):
         backend.gripper.read_state()
+    backend.connect()
+    assert backend.index == 0
     seqs: list[int] = []
     n = 0
-    while backend.tick():
+    while not backend.done:
         seqs += [f.seq for f in backend.tactile.drain()]
         backend.gripper.command(500, 100, 200)
         n += 1
-    assert not backend.tick() and backend.done
+        backend.advance(0.00625)
+    assert n == len(backend) and backend.index == n - 1
+    backend.advance(0.00625)  # past the end: stays on the last row
+    assert backend.done and backend.index == n - 1
     assert len(seqs) == len(set(seqs))  # each recorded frame once
     recs = backend.compare_commands()
     assert len(recs) == n
@@ -72,12 +81,14 @@ def test_replay_is_deterministic(short_trial: TrialResult) -> None:
     a, b = ReplayBackend(short_trial.table), ReplayBackend(short_trial.table)
     a.connect()
     b.connect()
-    while a.tick() and b.tick():
+    while not (a.done or b.done):
         fa, fb = a.tactile.latest(), b.tactile.latest()
         assert (fa is None) == (fb is None)
         if fa is not None and fb is not None:
             assert np.array_equal(fa.counts, fb.counts) and fa.seq == fb.seq
         assert a.gripper.read_state() == b.gripper.read_state()
+        a.advance(0.00625)
+        b.advance(0.00625)
 
 
 def test_committed_trial_log_replays() -> None:
@@ -87,7 +98,8 @@ def test_committed_trial_log_replays() -> None:
     backend = ReplayBackend.open(path)
     backend.connect()
     openings = []
-    while backend.tick():
+    while not backend.done:
         openings.append(backend.gripper.read_state().opening)
+        backend.advance(0.00625)
     assert openings == log.table.column("observation.opening").to_pylist()
     assert log.meta["object"] == "spice_jar"
