@@ -155,9 +155,16 @@ class Segments:
         return out
 
 
-def _last_at_or_before(frames: Sequence[int], frame: int) -> int | None:
-    before = [f for f in frames if f <= frame]
-    return max(before) if before else None
+def _contact_before(contacts: Sequence[int], mark: Mark, where: str, hint: str) -> int:
+    """The last 'contact' mark's frame at or before ``mark``; a MarkError naming ``hint`` (what
+    to do about it) when there is none."""
+    before = [f for f in contacts if f <= mark.frame]
+    if not before:
+        raise MarkError(
+            f"{where}: '{mark.kind}' at frame {mark.frame} with no 'contact' before it (the pads "
+            f"never touched: {hint})"
+        )
+    return max(before)
 
 
 def segments_from_marks(
@@ -190,12 +197,9 @@ def segments_from_marks(
     last = n_frames - 1
     if by["slipped"]:
         s = by["slipped"][0].frame
-        c = _last_at_or_before(contacts, s)
-        if c is None:
-            raise MarkError(
-                f"{where}: 'slipped' at frame {s} with no 'contact' before it (the pads never "
-                "touched: undo the mark, or check the tactile calibration)"
-            )
+        c = _contact_before(
+            contacts, by["slipped"][0], where, "undo the mark, or check the tactile calibration"
+        )
         seg.spans.append(("drop", c, s))
         seg.outcome = "drop"
         if len(by["slipped"]) > 1:
@@ -217,12 +221,7 @@ def segments_from_marks(
             seg.notes.append("no 'stable' (grasp holds) mark: its other marks are not used")
         return seg
     b = by["stable"][0].frame
-    a = _last_at_or_before(contacts, b)
-    if a is None:
-        raise MarkError(
-            f"{where}: 'stable' at frame {b} with no 'contact' before it (the pads never "
-            "touched: check the tactile calibration)"
-        )
+    a = _contact_before(contacts, by["stable"][0], where, "check the tactile calibration")
     seg.spans.append(("grasp", a, b))
     seg.outcome = "grasp"
     hold: tuple[int, int] | None = None
