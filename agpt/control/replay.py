@@ -1,7 +1,7 @@
 """Replay a controller run log through the controller: the same features, core calls and
 decisions, offline and deterministic (regression tests, debugging a hardware run).
 
-    agpt-replay runs/sim_wine_bottle_adapt_seed0      # python -m agpt.control.replay LOG
+    agpt-replay runs/sim_wine_bottle_adapt_seed0      # the command: agpt.cli.replay
 
 The recorded observations (:class:`agpt.data.replay.ReplayBackend`, one row per tick) drive a
 fresh :class:`~agpt.control.loop.Controller`; its commands are recorded, never executed, and
@@ -10,12 +10,9 @@ compared with what the run sent.
 
 from __future__ import annotations
 
-import argparse
-import sys
-from collections.abc import Sequence
 from pathlib import Path
 
-from agpt.control.config import ControllerConfig, load_config
+from agpt.control.config import ControllerConfig
 from agpt.control.loop import Controller
 from agpt.control.summary import EpisodeSummary
 from agpt.core import TickEngine
@@ -37,34 +34,6 @@ def replay_run(
     return ctrl, summary
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    from agpt.core import MODELS_DIR, ModelError
-
-    p = argparse.ArgumentParser(prog="agpt-replay", description=__doc__.splitlines()[0])
-    p.add_argument("log", type=Path, help="a run log directory written by agpt-controller")
-    p.add_argument("--models", type=Path, default=MODELS_DIR)
-    p.add_argument("--config", type=Path, help="the run's [controller] TOML, if it had one")
-    p.add_argument("--no-adapt", action="store_true")
-    p.add_argument("--release-at", type=float, help="the run's --release-at, if it had one")
-    args = p.parse_args(argv)
-    try:
-        from agpt.control.episode import load_engine
-
-        cfg = load_config(args.config) if args.config else ControllerConfig()
-        if args.no_adapt:
-            cfg = cfg.replace(adapt=False)
-        ctrl, summary = replay_run(
-            args.log, load_engine(args.models), cfg, release_at_s=args.release_at
-        )
-    except (ModelError, ValueError, OSError) as exc:
-        print(f"agpt-replay: error: {exc}", file=sys.stderr)
-        return 2
-    print(summary.format())
-    diffs = command_differences(ctrl)
-    print(f"ticks where the commands differ from the recorded run: {len(diffs)}")
-    return 0 if not diffs else 1
-
-
 def command_differences(ctrl: Controller) -> list[int]:
     """Frame indices where the replayed controller sent something other than the recorded run
     (or sent where it did not, or did not where it did)."""
@@ -77,7 +46,3 @@ def command_differences(ctrl: Controller) -> list[int]:
     diffs = [int(f) for f, s in zip(frames, sent, strict=True) if bool(s) != (int(f) in given)]
     diffs += [f for f, r in given.items() if r.recorded_sent and r.given != r.recorded]
     return sorted(set(diffs))
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

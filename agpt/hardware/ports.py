@@ -1,17 +1,16 @@
-"""List serial ports and probe them for an EG2 gripper and a tactile board.
+"""List serial ports and probe them for an EG2 gripper and a tactile board (``agpt-ports``,
+:mod:`agpt.cli.ports`).
 
-``python -m agpt.hardware.ports`` (or the ``agpt-ports`` console script) lists the ports pyserial
-finds; with ``--probe`` it asks each port (or the paths given) whether a gripper answers -- in
-each protocol in turn: a Modbus read of the state block (profile ``eg2-4c2``), then the EG2-4B1's
-run-state and force reads (profile ``eg2-4b1``) -- and whether a tactile board streams valid
-frames, and prints what answered and in which protocol. A probe only reads: it never writes a
-set-point, stop or clear register and never sends a motion command.
+:func:`list_ports` lists the ports pyserial finds; :func:`probe` asks each port (or the paths
+given) whether a gripper answers -- in each protocol in turn: a Modbus read of the state block
+(profile ``eg2-4c2``), then the EG2-4B1's run-state and force reads (profile ``eg2-4b1``) -- and
+whether a tactile board streams valid frames, and reports what answered and in which protocol. A
+probe only reads: it never writes a set-point, stop or clear register and never sends a motion
+command.
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -19,7 +18,7 @@ from dataclasses import dataclass, field
 from agpt.hardware.eg2 import EG2Config
 from agpt.hardware.errors import HardwareError
 from agpt.hardware.factory import open_gripper
-from agpt.hardware.profiles import EG2_4B1, EG2_4C2, GripperProfile, get_profile
+from agpt.hardware.profiles import EG2_4B1, EG2_4C2, GripperProfile
 from agpt.hardware.tactile import DEFAULT_FORMAT, FrameFormat, FrameParser, open_serial
 
 
@@ -166,66 +165,3 @@ def probe(
         if gripper and not (board is not None and board.found):
             report.grippers.append(probe_gripper(path, slave_ids, gripper_baudrates, profiles))
     return report
-
-
-def _ints(text: str) -> list[int]:
-    return [int(x) for x in text.split(",") if x]
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="agpt-ports", description=__doc__.splitlines()[0])
-    parser.add_argument("paths", nargs="*", help="ports to probe (default: all listed ports)")
-    parser.add_argument("--probe", action="store_true", help="probe for a gripper and a board")
-    parser.add_argument("--no-gripper", action="store_true")
-    parser.add_argument("--no-tactile", action="store_true")
-    parser.add_argument("--slave-ids", type=_ints, default=[1], help="comma list, default 1")
-    parser.add_argument("--gripper-baud", type=_ints, default=[115200])
-    parser.add_argument("--tactile-baud", type=_ints, default=[921600, 460800, 230400])
-    parser.add_argument("--listen-s", type=float, default=0.3)
-    parser.add_argument(
-        "--profiles",
-        default=",".join(p.name for p in PROBE_PROFILES),
-        help="gripper profiles to try, in order (default: both protocols)",
-    )
-    args = parser.parse_args(argv)
-
-    ports = list_ports()
-    print(f"{len(ports)} serial port(s)")
-    for p in ports:
-        print(f"  {p.device:<20} {p.description}  [{p.hwid}]")
-    if not (args.probe or args.paths):
-        return 0
-    report = probe(
-        args.paths or None,
-        gripper=not args.no_gripper,
-        tactile=not args.no_tactile,
-        slave_ids=args.slave_ids,
-        gripper_baudrates=args.gripper_baud,
-        tactile_baudrates=args.tactile_baud,
-        listen_s=args.listen_s,
-        profiles=[get_profile(name) for name in args.profiles.split(",") if name],
-    )
-    found = 0
-    for b in report.boards:
-        if b.found:
-            found += 1
-            print(
-                f"tactile board on {b.port} @ {b.baudrate}: {b.frames} frames, "
-                f"{b.rate_hz:.0f} Hz, {b.crc_errors} CRC errors"
-            )
-        else:
-            print(f"no tactile board on {b.port} ({b.detail})")
-    for g in report.grippers:
-        if g.found:
-            found += 1
-            print(
-                f"gripper on {g.port} @ {g.baudrate}, slave {g.slave_id}, profile {g.profile} "
-                f"({g.protocol}): {g.detail}"
-            )
-        else:
-            print(f"no gripper on {g.port} ({g.detail})")
-    return 0 if found else 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())

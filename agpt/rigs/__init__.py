@@ -5,7 +5,7 @@ simulator.
   behind the emulated gripper, tactile board and arm link (``agpt-emulate``): the hardware path
   end to end without hardware.
 * :mod:`agpt.rigs.compare` -- the same pour over the simulator path and over the hardware path
-  against a ``SimRig``, with the timing of each.
+  against a ``SimRig``, with the timing of each (the command: :mod:`agpt.cli.compare`).
 
 Nothing is imported here: both need the ``sim`` extra (mujoco).
 """

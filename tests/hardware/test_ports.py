@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import pytest
 
+from agpt.cli.ports import main
 from agpt.hardware.emulated.modbus_slave import EG2ModbusSlave
 from agpt.hardware.emulated.tactile_board import TactileBoardEmulator
-from agpt.hardware.ports import list_ports, main, probe, probe_gripper, probe_tactile
+from agpt.hardware.ports import list_ports, probe, probe_gripper, probe_tactile
 
 
 def test_probe_finds_both(slave: EG2ModbusSlave, board: TactileBoardEmulator) -> None:
