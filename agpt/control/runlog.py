@@ -14,25 +14,38 @@ import numpy as np
 import numpy.typing as npt
 
 from agpt.control.safety import Command
+from agpt.data.schema import Column
 from agpt.hardware.base import N_TAXELS, GripperState, TactileFrame
 
+TIMING_STAGES = ("read", "features", "core", "fsm", "safety", "write")
+
+#: The controller's own columns, beyond the standard run-log ones: named, typed and described
+#: here once; the tick log stores them (floats as float64, the rest as int64) and the run-log
+#: writer (:mod:`agpt.control.runlog_io`) declares them to the recorder.
+CONTROLLER_COLUMNS: tuple[Column, ...] = (
+    Column("core.score", "float64", "", "stability score (higher = stabler)"),
+    Column("core.margin", "float64", "", "stability score minus threshold"),
+    Column("core.policy_dtheta", "float64", "0..1000", "adaptation policy output"),
+    Column("core.grasp_opening", "float64", "0..1000", "initial grasp generator output"),
+    Column("setpoint.opening", "float64", "0..1000", "set-point after the safety layer"),
+    Column("safety.clamped", "int32", "", "bits: 1 force cap, 2 opening floor, 4 rate limit"),
+    Column("fsm.state", "int8", "", "state code (agpt.control.states.STATE_CODES)"),
+    Column("arm.moving", "bool", "", "the arm reported a move in progress (for exact replay)"),
+    *(
+        Column(f"timing.{s}_us", "float32", "us", f"time of the {s} stage of the tick")
+        for s in (*TIMING_STAGES, "compute")
+    ),
+)
+_OWN_F64 = tuple(c.name for c in CONTROLLER_COLUMNS if c.type.startswith("float"))
+_OWN_I64 = tuple(c.name for c in CONTROLLER_COLUMNS if not c.type.startswith("float"))
+
+#: The standard run-log columns (agpt.data.schema) the tick log fills, by how it stores them.
 SCALARS_F64 = (
     "timestamp",
     "observation.opening",
     "observation.force",
     "observation.force_n",
-    "core.score",
-    "core.margin",
-    "core.policy_dtheta",
-    "core.grasp_opening",
-    "setpoint.opening",
-    "timing.read_us",
-    "timing.features_us",
-    "timing.core_us",
-    "timing.fsm_us",
-    "timing.safety_us",
-    "timing.write_us",
-    "timing.compute_us",
+    *_OWN_F64,
 )
 SCALARS_I64 = (
     "frame_index",
@@ -40,15 +53,12 @@ SCALARS_I64 = (
     "action.speed",
     "action.force",
     "action.sent",
-    "safety.clamped",
-    "fsm.state",
     "observation.gripper_status",
     "observation.error_code",
     "observation.tactile_seq",
     "observation.tactile_t_us",
-    "arm.moving",
+    *_OWN_I64,
 )
-TIMING_STAGES = ("read", "features", "core", "fsm", "safety", "write")
 
 
 class TickLog:

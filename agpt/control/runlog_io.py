@@ -16,25 +16,8 @@ from typing import Any
 import numpy as np
 
 from agpt.control.loop import Controller
-from agpt.control.runlog import TIMING_STAGES
+from agpt.control.runlog import CONTROLLER_COLUMNS
 from agpt.control.states import STATE_CODES
-from agpt.data.schema import Column
-
-#: The controller's own columns, beyond the standard run-log ones.
-CONTROLLER_COLUMNS: tuple[Column, ...] = (
-    Column("core.score", "float64", "", "stability score (higher = stabler)"),
-    Column("core.margin", "float64", "", "stability score minus threshold"),
-    Column("core.policy_dtheta", "float64", "0..1000", "adaptation policy output"),
-    Column("core.grasp_opening", "float64", "0..1000", "initial grasp generator output"),
-    Column("setpoint.opening", "float64", "0..1000", "set-point after the safety layer"),
-    Column("safety.clamped", "int32", "", "bits: 1 force cap, 2 opening floor, 4 rate limit"),
-    Column("fsm.state", "int8", "", "state code (agpt.control.states.STATE_CODES)"),
-    Column("arm.moving", "bool", "", "the arm reported a move in progress (for exact replay)"),
-    *(
-        Column(f"timing.{s}_us", "float32", "us", f"time of the {s} stage of the tick")
-        for s in (*TIMING_STAGES, "compute")
-    ),
-)
 
 _NAMES = {v: k.value for k, v in STATE_CODES.items()}
 
