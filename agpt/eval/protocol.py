@@ -228,6 +228,7 @@ def _run_controller(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
 # -- the scripted expert -------------------------------------------------------------------------
 def _run_expert(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
     from agpt.demo.expert import ScriptedExpert
+    from agpt.sim.lift import LiftProgram
     from agpt.sim.world import SimWorld
 
     cfg = ControllerConfig()
@@ -257,23 +258,21 @@ def _run_expert(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
     }
     watch = Watch(spec)
     windows: list[tuple[float, float]] = []
-    lifting = False
+    lift = LiftProgram(world, cfg.lift_mm, cfg.lift_speed_mm_s)
     command = 1000.0
     n = 0
     while n < n_max:
         t = world.t_s
         gs = world.gripper.read_state()
         truth = world.truth()
-        # The protocol around the operator (as agpt.demo.trial): lift once the operator judges
-        # the grasp stable, then the disturbances, timed from the end of the lift.
+        # The one lift-then-disturb program (agpt.sim.lift): lift once the operator judges the
+        # grasp stable, then the disturbances, timed from the end of the lift.
         first_hold = False
-        if op.phase == "hold" and not lifting and watch.t_hold is None:
-            world.arm.move_to(world.grasp_pose((0.0, 0.0, cfg.lift_mm)), cfg.lift_speed_mm_s / 1e3)
+        step = lift.step(ready=op.phase == "hold", holding=op.phase == "lift")
+        if step == "lift":
             op.phase = "lift"
-            lifting = True
-        elif lifting and op.phase == "lift" and not world.arm.is_moving():
+        elif step == "lifted":
             op.phase = "hold"
-            lifting = False
             first_hold = True
             for d in spec.disturbances:
                 world.add_disturbance(replace(d, start_s=d.start_s + t))
