@@ -6,12 +6,15 @@ Per tick, from the raw tactile counts, the measured opening theta (device units)
   (:class:`agpt.hardware.tactile.Calibration`, taken with the pads unloaded before contact),
   finger 0 row-major then finger 1;
 * dS = S_t - S_{t-1}, dtheta = theta_t - theta_{t-1} (zero on the first tick after ``reset``);
-* the stability vector X = (S, theta, P), d = 40 (float64, for the GMM);
-* the adaptation step x_t = (dS, S, theta, dtheta), 66 (float32, for the attention policy);
-* the initial grasp input (S, theta), 33 (float32).
+* the stability vector X = (S, theta, P), d = n + 8 (float64, for the GMM);
+* the adaptation step x_t = (dS, S, theta, dtheta), 2n + 2 (float32, for the attention policy);
+* the initial grasp input (S, theta), n + 1 (float32);
+
+with n taxels of the pad profile (our 4 x 4 pads: 32, so 40, 66 and 33).
 
 Normalisation is not done here: its statistics live in each model file and the C++ core applies
-them, so training and runtime cannot disagree. Layouts: :mod:`agpt.layout`.
+them, so training and runtime cannot disagree. Layouts: :mod:`agpt.layout` (one per pad
+profile; the default is the shipped models' ``LAYOUT``).
 
 :meth:`FeaturePipeline.update` is real-time code: it writes into buffers allocated at construction
 and allocates no arrays. :func:`features_from_log` is the offline form (whole episodes at once) that
@@ -24,7 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agpt.hardware.tactile import Calibration
-from agpt.layout import ADAPTATION_FEATURES, INITIAL_GRASP_FEATURES, N_TAXELS, STABILITY_FEATURES
+from agpt.layout import LAYOUT, Layout
 
 F64 = npt.NDArray[np.float64]
 F32 = npt.NDArray[np.float32]
@@ -35,28 +38,31 @@ N_POSE = 7
 class FeaturePipeline:
     """Builds the three models' inputs in place, tick by tick."""
 
-    def __init__(self, calibration: Calibration | None = None) -> None:
-        self.calibration = calibration or Calibration.identity(N_TAXELS)
+    def __init__(self, calibration: Calibration | None = None, layout: Layout = LAYOUT) -> None:
+        self.layout = layout
+        n = self.n_taxels = layout.n_taxels
+        self.calibration = calibration or Calibration.identity(n)
         #: Outputs, overwritten by every update(); pass them straight to the core.
-        self.stability_x = np.zeros(len(STABILITY_FEATURES), dtype=np.float64)
-        self.policy_x = np.zeros(len(ADAPTATION_FEATURES), dtype=np.float32)
-        self.grasp_x = np.zeros(len(INITIAL_GRASP_FEATURES), dtype=np.float32)
+        self.stability_x = np.zeros(len(layout.stability_features), dtype=np.float64)
+        self.policy_x = np.zeros(len(layout.adaptation_features), dtype=np.float32)
+        self.grasp_x = np.zeros(len(layout.initial_grasp_features), dtype=np.float32)
         # Views into the outputs, made once (slicing per tick would create objects).
-        self._stab_s = self.stability_x[:N_TAXELS]
-        self._stab_pose = self.stability_x[N_TAXELS + 1 :]
-        self._pol_ds = self.policy_x[:N_TAXELS]
-        self._pol_s = self.policy_x[N_TAXELS : 2 * N_TAXELS]
-        self._grasp_s = self.grasp_x[:N_TAXELS]
-        self._s = np.zeros(N_TAXELS)
-        self._s_prev = np.zeros(N_TAXELS)
-        self._ds = np.zeros(N_TAXELS)
+        self._stab_s = self.stability_x[:n]
+        self._stab_pose = self.stability_x[n + 1 :]
+        self._pol_ds = self.policy_x[:n]
+        self._pol_s = self.policy_x[n : 2 * n]
+        self._grasp_s = self.grasp_x[:n]
+        self._s = np.zeros(n)
+        self._s_prev = np.zeros(n)
+        self._ds = np.zeros(n)
         self._theta_prev = 0.0
         self._first = True
 
     def set_calibration(self, calibration: Calibration) -> None:
         """Use a new calibration (e.g. taken at start-up); the next tick restarts the deltas."""
-        if calibration.offset_counts.shape != (N_TAXELS,) or calibration.gain.shape != (N_TAXELS,):
-            raise ValueError(f"calibration must have {N_TAXELS} taxels")
+        n = self.n_taxels
+        if calibration.offset_counts.shape != (n,) or calibration.gain.shape != (n,):
+            raise ValueError(f"calibration must have {n} taxels")
         self.calibration = calibration
         self.reset()
 
@@ -67,8 +73,8 @@ class FeaturePipeline:
     def update(self, counts: npt.NDArray[np.integer], opening: float, pose: F64) -> None:
         """Real-time. Compute every feature vector for this tick into the output buffers.
 
-        ``counts``: 32 raw taxel counts; ``opening``: measured theta in device units; ``pose``:
-        P as (x, y, z, qw, qx, qy, qz).
+        ``counts``: the pad's raw taxel counts (32 on ours); ``opening``: measured theta in
+        device units; ``pose``: P as (x, y, z, qw, qx, qy, qz).
         """
         s = self._s
         self.calibration.apply(counts, out=s)  # (counts - offset) * gain, clipped at 0
@@ -82,15 +88,16 @@ class FeaturePipeline:
             dtheta = theta - self._theta_prev
         np.copyto(self._s_prev, s)
         self._theta_prev = theta
+        n = self.n_taxels
         np.copyto(self._stab_s, s)
-        self.stability_x[N_TAXELS] = theta
+        self.stability_x[n] = theta
         np.copyto(self._stab_pose, pose)
         np.copyto(self._pol_ds, self._ds)
         np.copyto(self._pol_s, s)
-        self.policy_x[2 * N_TAXELS] = theta
-        self.policy_x[2 * N_TAXELS + 1] = dtheta
+        self.policy_x[2 * n] = theta
+        self.policy_x[2 * n + 1] = dtheta
         np.copyto(self._grasp_s, s)
-        self.grasp_x[N_TAXELS] = theta
+        self.grasp_x[n] = theta
 
     @property
     def taxels(self) -> F64:
@@ -107,21 +114,24 @@ def features_from_log(
     opening: npt.ArrayLike,
     pose: npt.ArrayLike,
     calibration: Calibration | None = None,
+    layout: Layout = LAYOUT,
 ) -> tuple[F64, F32, F32]:
-    """Offline: one episode's (stability X [n, 40], adaptation x [n, 66], grasp input [n, 33]).
+    """Offline: one episode's (stability X [n, 40], adaptation x [n, 66], grasp input [n, 33])
+    on our pads; in general [n, t + 8], [n, 2t + 2], [n, t + 1] for t taxels of ``layout``.
 
-    ``counts`` [n, 32], ``opening`` [n], ``pose`` [n, 7]; rows in tick order, one episode (the
+    ``counts`` [n, t], ``opening`` [n], ``pose`` [n, 7]; rows in tick order, one episode (the
     deltas start from zero at row 0, as :meth:`FeaturePipeline.update` after ``reset``)."""
+    n_taxels = layout.n_taxels
     c = np.asarray(counts, dtype=np.float64)
     theta = np.asarray(opening, dtype=np.float64)
     p = np.asarray(pose, dtype=np.float64)
     n = c.shape[0]
-    if c.shape != (n, N_TAXELS) or theta.shape != (n,) or p.shape != (n, N_POSE):
+    if c.shape != (n, n_taxels) or theta.shape != (n,) or p.shape != (n, N_POSE):
         raise ValueError(
-            f"expected counts [n, {N_TAXELS}], opening [n], pose [n, {N_POSE}]; "
+            f"expected counts [n, {n_taxels}], opening [n], pose [n, {N_POSE}]; "
             f"got {c.shape}, {theta.shape}, {p.shape}"
         )
-    cal = calibration or Calibration.identity(N_TAXELS)
+    cal = calibration or Calibration.identity(n_taxels)
     s = cal.apply(c)
     ds = np.zeros_like(s)
     ds[1:] = s[1:] - s[:-1]

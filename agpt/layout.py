@@ -1,24 +1,66 @@
 """Feature layouts of the three models: names in order, shared by training, export and runtime.
 
-The stability vector X = (S, theta, P), d = 40; the initial grasp input (S, theta), 33; the
-adaptation step input (dS, S, theta, dtheta), 66. Taxel order: finger 0 taxels 0..15 row-major,
-then finger 1 (docs/architecture.md#units; the model files: docs/model_files.md).
+A :class:`Layout` is derived from a pad profile (:class:`agpt.profiles.PadProfile`): with n
+taxels, the stability vector X = (S, theta, P) has n + 8 features, the initial grasp input
+(S, theta) n + 1, the adaptation step input (dS, S, theta, dtheta) 2n + 2. Taxel order: finger 0
+row-major, then finger 1 (docs/architecture.md#units; the model files: docs/model_files.md).
+
+The module's names (``TAXELS``, ``STABILITY_FEATURES``, ...) are the layout of our pad
+(:data:`agpt.profiles.PAD_4X4`, 32 taxels: 40 / 33 / 66), the one the shipped models were trained
+on.
 """
 
 from __future__ import annotations
 
-N_TAXELS = 32
+from dataclasses import dataclass
 
-TAXELS: tuple[str, ...] = tuple(f"S{f}_{i:02d}" for f in range(2) for i in range(16))
-DELTA_TAXELS: tuple[str, ...] = tuple(f"dS{f}_{i:02d}" for f in range(2) for i in range(16))
+from agpt.profiles import PAD_4X4, PadProfile
+
+#: The arm pose P: position (m), then the unit quaternion (w, x, y, z).
 POSE: tuple[str, ...] = ("P.x", "P.y", "P.z", "P.qw", "P.qx", "P.qy", "P.qz")
-
-STABILITY_FEATURES: tuple[str, ...] = (*TAXELS, "theta", *POSE)
-INITIAL_GRASP_FEATURES: tuple[str, ...] = (*TAXELS, "theta")
 INITIAL_GRASP_OUTPUTS: tuple[str, ...] = ("opening",)
-ADAPTATION_FEATURES: tuple[str, ...] = (*DELTA_TAXELS, *TAXELS, "theta", "dtheta")
 ADAPTATION_OUTPUTS: tuple[str, ...] = ("dtheta",)
 
-assert len(STABILITY_FEATURES) == 40
-assert len(INITIAL_GRASP_FEATURES) == 33
-assert len(ADAPTATION_FEATURES) == 66
+
+@dataclass(frozen=True, slots=True)
+class Layout:
+    """The feature names of the three models' inputs for one pad."""
+
+    pad: PadProfile
+    taxels: tuple[str, ...]
+    delta_taxels: tuple[str, ...]
+    stability_features: tuple[str, ...]
+    initial_grasp_features: tuple[str, ...]
+    adaptation_features: tuple[str, ...]
+
+    @classmethod
+    def of(cls, pad: PadProfile) -> Layout:
+        per_pad = pad.taxels_per_pad
+        width = len(str(per_pad - 1))
+        # Two digits at least: the 4 x 4 pad's names (S0_00 .. S1_15) are in the shipped models.
+        width = max(width, 2)
+        s = tuple(f"S{f}_{i:0{width}d}" for f in range(pad.pads) for i in range(per_pad))
+        ds = tuple(f"d{name}" for name in s)
+        return cls(
+            pad=pad,
+            taxels=s,
+            delta_taxels=ds,
+            stability_features=(*s, "theta", *POSE),
+            initial_grasp_features=(*s, "theta"),
+            adaptation_features=(*ds, *s, "theta", "dtheta"),
+        )
+
+    @property
+    def n_taxels(self) -> int:
+        return len(self.taxels)
+
+
+#: Our pad's layout: what the shipped models read.
+LAYOUT = Layout.of(PAD_4X4)
+
+N_TAXELS = LAYOUT.n_taxels
+TAXELS = LAYOUT.taxels
+DELTA_TAXELS = LAYOUT.delta_taxels
+STABILITY_FEATURES = LAYOUT.stability_features
+INITIAL_GRASP_FEATURES = LAYOUT.initial_grasp_features
+ADAPTATION_FEATURES = LAYOUT.adaptation_features

@@ -13,12 +13,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from agpt.profiles import EG2_SIM, PAD_4X4
+
 FaultAction = Literal["hold", "open"]
 GripMode = Literal["force", "opening"]
 
 
 class ConfigError(ValueError):
     """A controller configuration problem; the message names the file and field."""
+
+
+#: Millimetre settings are bounded by the stroke of the simulated gripper.
+_STROKE_MM = EG2_SIM.stroke_mm
 
 
 def _f(default: Any, lo: float | None = None, hi: float | None = None, doc: str = "") -> Any:
@@ -30,7 +36,7 @@ class ControllerConfig:
     # Loop.
     rate_hz: float = _f(160.0, 10.0, 1000.0, "control rate")
     # Approach and closing.
-    pregrasp_margin_mm: float = _f(15.0, 0.0, 70.0, "open this much wider than the object")
+    pregrasp_margin_mm: float = _f(15.0, 0.0, _STROKE_MM, "open this much wider than the object")
     approach_speed_mm_s: float = _f(150.0, 1.0, 1000.0, "arm speed towards the grasp pose")
     close_speed: int = _f(250, 1, 1000, "finger speed while closing to contact (device units)")
     close_force: int = _f(40, 1, 1000, "force limit while closing, low so contact is gentle")
@@ -44,7 +50,9 @@ class ControllerConfig:
     # gentler touch (80) left the pill box and the mouthwash too loose to lift (14-30 g held of
     # 62 / 53 g). See docs/controller.md.
     contact_speed: int = _f(250, 1, 1000, "finger speed for the final approach (device units)")
-    contact_zone_mm: float = _f(2.0, 0.0, 70.0, "slow down this far before the object's width")
+    contact_zone_mm: float = _f(
+        2.0, 0.0, _STROKE_MM, "slow down this far before the object's width"
+    )
     contact_counts: float = _f(150.0, 1.0, 1e6, "calibrated counts summed on a pad = contact")
     contact_ticks: int = _f(2, 1, 1000, "both pads above contact_counts this many ticks")
     # Initial grasp.
@@ -70,7 +78,7 @@ class ControllerConfig:
     # paper's law, theta' = theta + dtheta in HOLD and ADAPT with the force limit at force_cap.
     grip_mode: GripMode = _f("force", doc="force: grip-force law in HOLD/ADAPT; opening: paper")  # noqa: RUF009
     grip_min_n: float = _f(0.2, 0.0, 100.0, "the hold never presses less than this")
-    grip_max_n: float = _f(20.0, 0.0, 1000.0, "... nor more than this")
+    grip_max_n: float = _f(EG2_SIM.max_force_n, 0.0, 1000.0, "... nor more than this")
     load_shift_min_mm: float = _f(0.1, 1e-4, 10.0, "load shift below this is noise (ratio)")
     slip_boost: float = _f(0.35, 0.0, 10.0, "grip/load ratio and floor rise per slip")
     lift_boost: float = _f(0.25, 0.0, 10.0, "the lift adds this fraction to the initial grasp")
@@ -127,7 +135,7 @@ class ControllerConfig:
     )
     # Safety.
     force_cap: int = _f(1000, 1, 1000, "grip force limit sent with every command (device units)")
-    max_squeeze_mm: float = _f(6.0, 0.0, 70.0, "opening floor: object width minus this")
+    max_squeeze_mm: float = _f(6.0, 0.0, _STROKE_MM, "opening floor: object width minus this")
     watchdog_ms: float = _f(50.0, 1.0, 10000.0, "no new tactile frame this long = fault")
     on_fault: FaultAction = _f("hold", doc="hold: keep the opening, stop adapting; open: let go")  # noqa: RUF009
     lost_counts: float = _f(40.0, 0.0, 1e6, "both pads below this = object lost")
@@ -141,7 +149,9 @@ class ControllerConfig:
     # "grounded" with the bottle still carried. A false exit stops adaptation on a held object;
     # a miss leaves HOLD on an object that rests on the table, which is the safer error.
     grounded_cue: bool = _f(False, doc="end the hold when the pads stop carrying the object")
-    taxel_pitch_mm: float = _f(5.0, 0.1, 50.0, "pad taxel spacing (4x4 at 5 mm: a 20 mm pad)")
+    taxel_pitch_mm: float = _f(
+        PAD_4X4.pitch_mm, 0.1, 50.0, "pad taxel spacing (4x4 at 5 mm: a 20 mm pad)"
+    )
     load_filter_s: float = _f(0.1, 0.001, 10.0, "time constant of the centroid filter")
     unloaded_shift_mm: float = _f(0.05, 0.001, 10.0, "centroid this far above its pre-lift place")
     unloaded_s: float = _f(0.5, 0.0, 60.0, "... this long while held still = not carried")

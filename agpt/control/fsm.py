@@ -21,6 +21,7 @@ from agpt.control.config import ControllerConfig
 from agpt.control.guards import GUARDS, Guard
 from agpt.control.states import TRANSITIONS, State, TickInputs, Transition
 from agpt.hardware.base import UNITS_MAX
+from agpt.profiles import EG2_SIM
 
 
 @dataclass(slots=True)
@@ -57,7 +58,7 @@ class GraspMachine:
     pregrasp_opening: float = float(UNITS_MAX)
     opening_floor: float = 0.0
     measured_opening: float = float(UNITS_MAX)
-    stroke_mm: float = 70.0  # the gripper's stroke: opening units per mm
+    stroke_mm: float = EG2_SIM.stroke_mm  # the gripper's stroke (the loop sets the backend's)
     #: CLOSING moves at ``contact_speed`` below this opening (the object's width plus
     #: ``contact_zone_mm``); -1 = width unknown: slow down at the first touch only.
     slow_opening: float = -1.0

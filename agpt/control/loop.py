@@ -48,6 +48,7 @@ from agpt.hardware.base import (
 )
 from agpt.hardware.errors import HardwareError
 from agpt.hardware.tactile import Calibration
+from agpt.profiles import EG2_SIM
 
 _MOVING = frozenset({GripperStatus.CLOSING, GripperStatus.OPENING})
 _HOLDING = frozenset({State.LIFT, State.HOLD, State.ADAPT})
@@ -81,7 +82,8 @@ class Controller:
         # Only the object's width is known (a camera gives it): every object is touched the same
         # way (ControllerConfig.contact_speed) and its crush limit is sensed (GripLaw's knee).
         self._gentle_touch = object_width_mm is not None
-        self.grip = GripLaw(self.cfg, float(getattr(gripper, "max_force_n", 20.0)))
+        max_force_n = getattr(gripper, "max_force_n", EG2_SIM.max_force_n)
+        self.grip = GripLaw(self.cfg, float(max_force_n))
         # Without adaptation the hold keeps the initial grasp's opening (the paper's "without").
         self._force_mode = self.cfg.grip_mode == "force" and self.cfg.adapt
         self.slip = SkinSlip(self.cfg, N_TAXELS)  # the skin's slip statistic (force mode)

@@ -18,6 +18,7 @@ import numpy as np
 from agpt.control.loop import Controller
 from agpt.control.runlog import CONTROLLER_COLUMNS
 from agpt.control.states import STATE_CODES
+from agpt.data.schema import N_POSE, N_TACTILE
 
 _NAMES = {v: k.value for k, v in STATE_CODES.items()}
 
@@ -86,10 +87,10 @@ class RunLogWriter:
             "frame_index": cols["frame_index"],
             "timestamp": cols["timestamp"] - t0,
             "observation.tactile": pa.FixedSizeListArray.from_arrays(
-                pa.array(cols["observation.tactile"].reshape(-1)), 32
+                pa.array(cols["observation.tactile"].reshape(-1)), N_TACTILE
             ),
             "observation.pose": pa.FixedSizeListArray.from_arrays(
-                pa.array(cols["observation.pose"].reshape(-1)), 7
+                pa.array(cols["observation.pose"].reshape(-1)), N_POSE
             ),
             "action.sent": cols["action.sent"].astype(bool),
             "arm.moving": cols["arm.moving"].astype(bool),

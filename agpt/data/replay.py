@@ -31,6 +31,7 @@ import numpy.typing as npt
 import pyarrow as pa
 
 from agpt.data.reader import read_log
+from agpt.data.schema import N_POSE, N_TACTILE
 from agpt.hardware.backend import Backend
 from agpt.hardware.base import (
     UNITS_MAX,
@@ -44,6 +45,7 @@ from agpt.hardware.base import (
     TactileSensor,
 )
 from agpt.hardware.errors import HardwareError
+from agpt.profiles import EG2_SIM, GripperProfile
 
 
 class ReplayError(HardwareError):
@@ -74,7 +76,7 @@ class _Episode:
         self.n: int = table.num_rows
         self.frame_index = col("frame_index").astype(np.int64)
         self.timestamp = col("timestamp").astype(np.float64)
-        self.tactile = fixed("observation.tactile", 32).astype(np.uint16)
+        self.tactile = fixed("observation.tactile", N_TACTILE).astype(np.uint16)
         self.seq = col("observation.tactile_seq").astype(np.int64)
         self.t_us = col("observation.tactile_t_us").astype(np.int64)
         self.opening = col("observation.opening").astype(np.int64)
@@ -82,7 +84,7 @@ class _Episode:
         self.force_n = col("observation.force_n").astype(np.float64)
         self.status = col("observation.gripper_status").astype(np.int64)
         self.error = col("observation.error_code").astype(np.int64)
-        self.pose = fixed("observation.pose", 7).astype(np.float64)
+        self.pose = fixed("observation.pose", N_POSE).astype(np.float64)
         self.a_opening = col("action.opening").astype(np.int64)
         self.a_speed = col("action.speed").astype(np.int64)
         self.a_force = col("action.force").astype(np.int64)
@@ -103,9 +105,8 @@ class ReplayBackend(Backend):
     tactile: ReplayTactile
     arm: ReplayArm
 
-    def __init__(
-        self, table: pa.Table, *, max_force_n: float = 20.0, stroke_mm: float = 70.0
-    ) -> None:
+    def __init__(self, table: pa.Table, *, gripper: GripperProfile = EG2_SIM) -> None:
+        """``gripper``: the recorded gripper's mechanics (the log holds device units)."""
         order = np.argsort(np.asarray(table.column("frame_index").to_numpy()), kind="stable")
         #: The episode's rows in frame order, as recorded.
         self.table = table.take(pa.array(order))
@@ -113,7 +114,9 @@ class ReplayBackend(Backend):
         self._i = -1
         self._finished = False
         self.tactile = ReplayTactile(self)
-        self.gripper = ReplayGripper(self, max_force_n=max_force_n, stroke_mm=stroke_mm)
+        self.gripper = ReplayGripper(
+            self, max_force_n=gripper.max_force_n, stroke_mm=gripper.stroke_mm
+        )
         self.arm = ReplayArm(self)
 
     @classmethod
@@ -134,7 +137,7 @@ class ReplayBackend(Backend):
 
     @property
     def index(self) -> int:
-        """Row being served (-1 before the first tick)."""
+        """Row being served (-1 before connect())."""
         return self._i
 
     @property

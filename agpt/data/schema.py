@@ -20,14 +20,19 @@ from typing import Any
 
 import pyarrow as pa
 
+from agpt.profiles import PAD_4X4
+
 #: Bump when a column changes name, type or meaning; readers refuse other versions.
 SCHEMA_VERSION = 1
 #: Tick rate of every log (the tactile board's frame rate).
 FPS = 160
 #: Taxel order of ``observation.tactile`` (docs/architecture.md#units).
-TACTILE_LAYOUT = "finger0 taxels 0..15 row-major (4x4, rows top->bottom), then finger1"
+TACTILE_LAYOUT = (
+    f"finger0 taxels 0..{PAD_4X4.taxels_per_pad - 1} row-major ({PAD_4X4.rows}x{PAD_4X4.cols}, "
+    "rows top->bottom), then finger1"
+)
 POSE_LAYOUT = ("x", "y", "z", "qw", "qx", "qy", "qz")
-N_TACTILE = 32
+N_TACTILE = PAD_4X4.n_taxels  # a log holds our pads' frames
 N_POSE = 7
 
 _SCALARS: dict[str, pa.DataType] = {

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agpt.hardware.base import UNITS_MAX, GripperState
+from agpt.profiles import EG2_SIM, GripperProfile
 from agpt.sim.catalog import GRAVITY_M_S2, ObjectSpec
 from agpt.sim.model import PhysicsConfig
 from agpt.sim.world import SimTruth
@@ -86,7 +87,7 @@ class OperatorConfig:
     careless_lift_after_s: float = 0.35
 
 
-def force_per_unit_n(obj: ObjectSpec, max_force_n: float = 20.0, stroke_mm: float = 70.0) -> float:
+def force_per_unit_n(obj: ObjectSpec, gripper: GripperProfile = EG2_SIM) -> float:
     """Approximate squeeze force per opening unit past contact (what an expert 'knows').
 
     Object wall and pad skin in series per pad, then the finger servo; each finger moves half
@@ -97,8 +98,7 @@ def force_per_unit_n(obj: ObjectSpec, max_force_n: float = 20.0, stroke_mm: floa
     pad = 2.0 * across  # N/mm per pad
     servo = phys.servo_kp_n_per_m / 1000.0  # N/mm per finger
     k_finger = 1.0 / (1.0 / pad + 1.0 / servo)
-    del max_force_n
-    return k_finger * stroke_mm / UNITS_MAX / 2.0
+    return k_finger * gripper.stroke_mm / UNITS_MAX / 2.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -122,15 +122,14 @@ class ScriptedExpert:
         seed: int,
         config: OperatorConfig | None = None,
         frame_dt_s: float = 1.0 / 160.0,
-        max_force_n: float = 20.0,
-        stroke_mm: float = 70.0,
+        gripper: GripperProfile = EG2_SIM,
     ) -> None:
         self.obj = obj
         self.config = c = config or OperatorConfig()
         self.rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xE3E7]))
         self.dt_s = frame_dt_s
-        self.max_force_n = max_force_n
-        self.stroke_mm = stroke_mm
+        self.max_force_n = gripper.max_force_n
+        self.stroke_mm = gripper.stroke_mm
         self.delay_s = float(self.rng.uniform(*c.reaction_delay_s))
         self._delay_frames = max(1, round(self.delay_s / frame_dt_s))
         self.margin = float(self.rng.uniform(*c.margin))
@@ -138,12 +137,13 @@ class ScriptedExpert:
         self.clamp = float(self.rng.uniform(*c.disturbance_clamp))
         self._need_prev: float | None = None
         self._need_rate = 0.0
+        max_force_n = gripper.max_force_n
         self.force_limit_n = c.force_limit_fraction * obj.force_cap_n(max_force_n)
         self.force_limit = int(
             np.clip(round(self.force_limit_n / max_force_n * UNITS_MAX), 1, 1000)
         )
-        self.k_units = force_per_unit_n(obj, max_force_n, stroke_mm)
-        self.width_units = obj.width_mm * UNITS_MAX / stroke_mm
+        self.k_units = force_per_unit_n(obj, gripper)
+        self.width_units = obj.width_mm * UNITS_MAX / gripper.stroke_mm
         self._seen: deque[SimTruth] = deque(maxlen=self._delay_frames + 1)
         self.phase = "approach"
         self.u = float(UNITS_MAX)  # the opening the operator has in mind (continuous)

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from agpt.data.dataset import DatasetError
+from agpt.profiles import EG2_SIM
 
 if TYPE_CHECKING:  # the simulator is imported where the protocol runs
     from agpt.sim.catalog import ObjectSpec
@@ -74,7 +75,7 @@ def disturbance_amount(
     from agpt.sim.catalog import GRAVITY_M_S2
 
     mg = obj.mass_g / 1000.0 * GRAVITY_M_S2
-    limit_n = 0.8 * obj.force_cap_n(20.0)
+    limit_n = 0.8 * obj.force_cap_n(EG2_SIM.max_force_n)
     extra = 2.0 * obj.friction * limit_n / 2.0 - mg
     spare = 2.0 * obj.friction * _expert_hold_n(obj) - mg
     if kind == "pour" or profile == "ramp":

@@ -35,6 +35,7 @@ import numpy.typing as npt
 
 from agpt.hardware.base import N_FINGERS, TAXEL_COLS, TAXEL_ROWS
 from agpt.hardware.tactile import Calibration
+from agpt.profiles import PAD_4X4
 
 N_PAD = TAXEL_ROWS * TAXEL_COLS
 
@@ -55,7 +56,7 @@ class WatchConfig:
     command_blank_s: float = 0.15
     slip_merge_s: float = 0.25
     slip_max_s: float = 0.5  # a longer slide is reported every this long (it is still going)
-    taxel_pitch_mm: float = 5.0
+    taxel_pitch_mm: float = PAD_4X4.pitch_mm
 
 
 @dataclass(frozen=True, slots=True)

@@ -40,14 +40,15 @@ from agpt.control.states import STATE_CODES, State
 from agpt.eval.controllers import BY_NAME, CONTROLLERS
 from agpt.eval.slip_servo import SlipServoParams
 from agpt.eval.spec import LOST_TICKS, RunSpec, Series
+from agpt.profiles import EG2_SIM
 from agpt.sim.catalog import ObjectSpec
 from agpt.sim.disturbances import Pour
 
 F64 = npt.NDArray[np.float64]
 BOOL = npt.NDArray[np.bool_]
 
-#: The simulated gripper's force at force = 1000 (docs/simulator.md, "Why 20 N").
-MAX_FORCE_N = 20.0
+#: The simulated gripper's force at force = 1000 (docs/simulator.md, "Why 20 N"): the profile's.
+MAX_FORCE_N = EG2_SIM.max_force_n
 APPROACH_MM = 30.0
 #: Before the first hold: calibration, approach, close, initial grasp, lift (measured 2-3 s).
 PRE_HOLD_BUDGET_S = 7.0

@@ -43,6 +43,7 @@ from agpt.control.loop import Controller
 from agpt.control.states import State
 from agpt.core import TickEngine
 from agpt.hardware.base import N_TAXELS
+from agpt.profiles import EG2_SIM
 
 _PAD = N_TAXELS // 2
 
@@ -65,7 +66,7 @@ class SlipServoParams:
     probe_min_units: float = 3.0
     probe_max_units: float = 40.0
     hold_min_n: float = 0.3
-    hold_max_n: float = 20.0
+    hold_max_n: float = EG2_SIM.max_force_n  # the simulated gripper's whole force range
     servo_gain: float = 0.3  # integral force servo: fraction of the force error per tick
     servo_max_units_per_tick: float = 2.0
     servo_tolerance: float = 0.05  # |F - target| below this fraction of target: no change

@@ -4,8 +4,8 @@ The controller only ever talks to these three interfaces (LeRobot / ros2_control
 
 * :class:`Gripper` -- an EG2-class two-finger electric gripper: opening, speed and force set-points
   in device units (0..1000 each), state read back as one block.
-* :class:`TactileSensor` -- two 4x4 taxel pads, 32 raw ADC counts per frame, finger 0 taxels 0..15
-  row-major, then finger 1.
+* :class:`TactileSensor` -- two taxel pads (our 4x4: :data:`agpt.profiles.PAD_4X4`), 32 raw ADC
+  counts per frame, finger 0 taxels 0..15 row-major, then finger 1.
 * :class:`ArmPose` -- the arm that carries the gripper; gives the end-effector pose P and, where the
   backend can move the arm, accepts pose targets.
 
@@ -24,15 +24,17 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-#: Device units of the opening, speed and force set-points: 0..1000.
-UNITS_MAX = 1000
-#: Taxels per pad and pads per gripper; the frame layout is (finger, row, column).
-TAXEL_ROWS = 4
-TAXEL_COLS = 4
-N_FINGERS = 2
-N_TAXELS = N_FINGERS * TAXEL_ROWS * TAXEL_COLS
+from agpt.profiles import PAD_4X4
+from agpt.profiles import UNITS_MAX as UNITS_MAX  # device units of the set-points: 0..1000
+
+#: Taxels per pad and pads per gripper of our pad (agpt.profiles.PAD_4X4); the frame layout is
+#: (finger, row, column).
+TAXEL_ROWS = PAD_4X4.rows
+TAXEL_COLS = PAD_4X4.cols
+N_FINGERS = PAD_4X4.pads
+N_TAXELS = PAD_4X4.n_taxels
 #: Full scale of the tactile board's 12-bit ADC.
-ADC_MAX_COUNTS = 4095
+ADC_MAX_COUNTS = PAD_4X4.adc_max_counts
 
 
 class GripperStatus(enum.IntEnum):

@@ -6,8 +6,8 @@ from typing import TYPE_CHECKING, Any
 
 from agpt.hardware.base import Gripper
 from agpt.hardware.profiles import (
+    DeviceProfile,
     FramedGripperProfile,
-    GripperProfile,
     ModbusGripperProfile,
     get_profile,
 )
@@ -18,7 +18,7 @@ if TYPE_CHECKING:
 
 def open_gripper(
     port: str | Any,
-    profile: str | GripperProfile = "eg2-4b1",
+    profile: str | DeviceProfile = "eg2-4b1",
     slave_id: int = 1,
     baudrate: int = 115200,
     *,

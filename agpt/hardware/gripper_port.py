@@ -17,11 +17,11 @@ from typing import Any
 import serial
 
 from agpt.hardware.errors import HardwareError
-from agpt.hardware.profiles import GripperProfile
+from agpt.hardware.profiles import DeviceProfile
 
 
 def open_gripper_serial(
-    port: Any, profile: GripperProfile, baudrate: int, timeout_s: float, write_timeout_s: float
+    port: Any, profile: DeviceProfile, baudrate: int, timeout_s: float, write_timeout_s: float
 ) -> tuple[Any, bool]:
     """The gripper's serial port, and whether the driver owns it.
 

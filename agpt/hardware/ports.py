@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from agpt.hardware.eg2 import EG2Config
 from agpt.hardware.errors import HardwareError
 from agpt.hardware.factory import open_gripper
-from agpt.hardware.profiles import EG2_4B1, EG2_4C2, GripperProfile
+from agpt.hardware.profiles import EG2_4B1, EG2_4C2, DeviceProfile
 from agpt.hardware.tactile import DEFAULT_FORMAT, FrameFormat, FrameParser, open_serial
 
 
@@ -66,14 +66,14 @@ def list_ports() -> list[PortInfo]:
 
 
 #: The protocols a probe tries, in order.
-PROBE_PROFILES: tuple[GripperProfile, ...] = (EG2_4C2, EG2_4B1)
+PROBE_PROFILES: tuple[DeviceProfile, ...] = (EG2_4C2, EG2_4B1)
 
 
 def probe_gripper(
     port: str,
     slave_ids: Sequence[int] = (1,),
     baudrates: Sequence[int] = (115200,),
-    profiles: Sequence[GripperProfile] = PROBE_PROFILES,
+    profiles: Sequence[DeviceProfile] = PROBE_PROFILES,
     timeout_s: float = 0.1,
 ) -> GripperProbe:
     """Try one state read per (baud rate, slave id, profile); the first answer wins. Each
@@ -153,7 +153,7 @@ def probe(
     gripper_baudrates: Sequence[int] = (115200,),
     tactile_baudrates: Sequence[int] = (921600, 460800, 230400),
     listen_s: float = 0.3,
-    profiles: Sequence[GripperProfile] = PROBE_PROFILES,
+    profiles: Sequence[DeviceProfile] = PROBE_PROFILES,
 ) -> ProbeReport:
     """Probe ``paths`` (default: every listed port). A port that is a board is not asked Modbus."""
     report = ProbeReport(ports=list_ports())

@@ -1,8 +1,8 @@
 """Profiles of EG2-class grippers, as data: one design for both protocols.
 
-:class:`GripperProfile` holds what every EG2-class gripper has whatever it speaks: the status and
-fault tables, the device units and physical scale, the serial settings and the reply timing. Two
-kinds add their protocol's map:
+:class:`DeviceProfile` holds what every EG2-class gripper has whatever it speaks: the device units
+and physical scale (it is an :class:`agpt.profiles.GripperProfile`), the status and fault tables,
+the serial settings and the reply timing. Two kinds add their protocol's map:
 
 * :class:`ModbusGripperProfile` -- Modbus RTU holding registers (driver :mod:`agpt.hardware.eg2`,
   emulated slave :mod:`agpt.hardware.emulated.modbus_slave`);
@@ -29,13 +29,14 @@ from dataclasses import KW_ONLY, dataclass, field, fields
 from types import MappingProxyType
 
 from agpt.hardware.base import UNITS_MAX, GripperStatus
+from agpt.profiles import GripperProfile
 
 #: Names of the fields of the state block, as :class:`agpt.hardware.base.GripperState` names them.
 STATE_FIELDS = ("force", "opening", "current_ma", "temperature_c", "error_code", "status")
 #: Names of the set-point registers, as :class:`agpt.hardware.base.GripperCommand` names them.
 SETPOINT_FIELDS = ("opening", "speed", "force")
 
-#: Protocol names, as :attr:`GripperProfile.protocol` spells them.
+#: Protocol names, as :attr:`DeviceProfile.protocol` spells them.
 MODBUS_RTU = "modbus-rtu"
 EG2_FRAMED = "eg2-framed"
 
@@ -98,23 +99,21 @@ EG2_4B1_FAULT_BITS: Mapping[int, FaultInfo] = MappingProxyType(
 
 
 @dataclass(frozen=True, slots=True)
-class GripperProfile:
-    """What every EG2-class gripper profile holds, whatever protocol it speaks.
+class DeviceProfile(GripperProfile):
+    """What every EG2-class device profile holds, whatever protocol it speaks: the gripper's
+    mechanics (:class:`agpt.profiles.GripperProfile`: units, stroke, force) and the protocol's
+    common part.
 
     Everything after ``name`` is keyword-only (so that the protocol kinds can add required fields).
     """
 
-    name: str
     _: KW_ONLY
     #: :data:`MODBUS_RTU` or :data:`EG2_FRAMED`; fixed by the subclass.
     protocol: str = MODBUS_RTU
-    #: Device units of the set-points and of the measured opening/force.
-    units_max: int = UNITS_MAX
-    #: Grip force in newtons that force = ``units_max`` stands for. The simulator picks its own
-    #: value through a profile copy (``dataclasses.replace(EG2_4C2, max_force_n=...)``).
+    #: Grip force in newtons that force = ``units_max`` stands for. The simulator behind the
+    #: emulated ports serves its own through a profile copy (``dataclasses.replace(EG2_4C2,
+    #: max_force_n=...)``).
     max_force_n: float = 40.0
-    #: Finger stroke in millimetres that opening 0..units_max spans.
-    stroke_mm: float = 70.0
     #: Serial settings the device ships with.
     baudrate: int = 115200
     parity: str = "N"
@@ -131,8 +130,7 @@ class GripperProfile:
     fault_bitmask: bool = False
 
     def __post_init__(self) -> None:
-        if self.max_force_n <= 0 or self.stroke_mm <= 0:
-            raise ValueError(f"{self.name}: max_force_n and stroke_mm must be positive")
+        GripperProfile.__post_init__(self)
         if self.units_max <= 0 or self.turnaround_s < 0 or self.baudrate <= 0:
             raise ValueError(f"{self.name}: units_max and baudrate > 0, turnaround_s >= 0")
 
@@ -172,17 +170,9 @@ class GripperProfile:
                 return raw
         return 0
 
-    def force_to_n(self, force_units: float) -> float:
-        """Newtons for a force in device units."""
-        return float(force_units) * self.max_force_n / self.units_max
-
-    def n_to_force(self, force_n: float) -> float:
-        """Device units for a force in newtons."""
-        return float(force_n) * self.units_max / self.max_force_n
-
 
 @dataclass(frozen=True, slots=True)
-class ModbusGripperProfile(GripperProfile):
+class ModbusGripperProfile(DeviceProfile):
     """One gripper's Modbus RTU register map and physical scale.
 
     Holding registers only (function 3 to read, 16 for the set-point block, 6 or 16 for the single
@@ -209,7 +199,7 @@ class ModbusGripperProfile(GripperProfile):
     single_write_function: int = 6
 
     def __post_init__(self) -> None:
-        GripperProfile.__post_init__(self)
+        DeviceProfile.__post_init__(self)
         if self.protocol != MODBUS_RTU:
             raise ValueError(f"{self.name}: a ModbusGripperProfile speaks {MODBUS_RTU!r}")
         if set(self.setpoint_fields) != set(SETPOINT_FIELDS):
@@ -275,7 +265,7 @@ class FramedCommands:
 
 
 @dataclass(frozen=True, slots=True)
-class FramedGripperProfile(GripperProfile):
+class FramedGripperProfile(DeviceProfile):
     """The EG2-4B1's own framed serial protocol and how ``Gripper.command`` maps onto it.
 
     Request ``EB 90 | id | len | cmd | data | sum``, reply ``EE 16 | id | len | cmd | data | sum``,
@@ -329,7 +319,7 @@ class FramedGripperProfile(GripperProfile):
     run_state_every: int = 1
 
     def __post_init__(self) -> None:
-        GripperProfile.__post_init__(self)
+        DeviceProfile.__post_init__(self)
         if self.protocol != EG2_FRAMED:
             raise ValueError(f"{self.name}: a FramedGripperProfile speaks {EG2_FRAMED!r}")
         if self.close_command not in (self.commands.close, self.commands.close_hold):
@@ -372,12 +362,12 @@ EG2_4B1 = FramedGripperProfile(
 )
 
 #: Profiles by name, for command-line tools and configs.
-PROFILES: Mapping[str, GripperProfile] = MappingProxyType(
+PROFILES: Mapping[str, DeviceProfile] = MappingProxyType(
     {EG2_4C2.name: EG2_4C2, EG2_4B1.name: EG2_4B1}
 )
 
 
-def get_profile(name: str) -> GripperProfile:
+def get_profile(name: str) -> DeviceProfile:
     """A profile by name, with an error that lists the known ones."""
     try:
         return PROFILES[name]

@@ -22,7 +22,7 @@ from agpt.hardware.errors import (
     ModbusExceptionReply,
 )
 from agpt.hardware.gripper_port import close_gripper_serial, open_gripper_serial
-from agpt.hardware.profiles import FaultInfo, GripperProfile
+from agpt.hardware.profiles import DeviceProfile, FaultInfo
 
 T = TypeVar("T")
 
@@ -88,7 +88,7 @@ class SerialGripper(Gripper):
         port: str | Any,
         slave_id: int,
         baudrate: int,
-        profile: GripperProfile,
+        profile: DeviceProfile,
         config: EG2Config | None,
         clock: Callable[[], float],
     ) -> None:

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from agpt.layout import STABILITY_FEATURES
+from agpt.layout import ADAPTATION_FEATURES, INITIAL_GRASP_FEATURES, N_TAXELS, STABILITY_FEATURES
 from agpt.learning.model_file import (
     BASE_FORMAT_VERSION,
     ENSEMBLE_FORMAT_VERSION,
@@ -72,12 +72,13 @@ def write_placeholders(out_dir: str | Path, seed: int = 0) -> list[Path]:
     out_dir = Path(out_dir)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    n_tax = 32
+    n_tax = N_TAXELS
+    n_grasp, n_policy = len(INITIAL_GRASP_FEATURES), len(ADAPTATION_FEATURES)
     grasp = InitialGraspMlp().eval()
     # Raw counts 0..4095 and openings 0..1000: scales that keep the untrained net tame.
-    grasp.set_normalisation([0.0] * 33, [1000.0] * 33, [400.0], [50.0])
+    grasp.set_normalisation([0.0] * n_grasp, [1000.0] * n_grasp, [400.0], [50.0])
     policy = AttentionPolicyNet().eval()
-    policy.set_normalisation([0.0] * 66, [1000.0] * 66, [0.0], [1.0])
+    policy.set_normalisation([0.0] * n_policy, [1000.0] * n_policy, [0.0], [1.0])
     # Stability: mixtures fitted to synthetic "stable" and "unstable" clouds (not real data).
     d = len(STABILITY_FEATURES)
     base = rng.normal(size=(600, d))

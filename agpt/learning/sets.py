@@ -66,7 +66,7 @@ def load_episode_features(data_dir: Path, calibration_ticks: int = 16) -> Episod
             raise TrainingDataError(f"{path}: column {col!r} missing")
     ep = t.column("episode_index").to_numpy()
     frame = t.column("frame_index").to_numpy()
-    counts = _fixed_list(t, "observation.tactile", 32)
+    counts = _fixed_list(t, "observation.tactile", N_TAXELS)
     opening = t.column("observation.opening").to_numpy().astype(np.float64)
     pose = _fixed_list(t, "observation.pose", 7).astype(np.float64)
     objects = {

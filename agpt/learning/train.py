@@ -46,6 +46,7 @@ from agpt.learning.sets import (
     load_sets,
 )
 from agpt.learning.train_report import write_report
+from agpt.profiles import EG2_SIM
 
 __all__ = [
     "ADAPT_TARGETS",
@@ -63,7 +64,7 @@ __all__ = [
     "train_all",
     "write_report",
 ]
-OPENING_MM = 70.0 / 1000.0  # mm per opening unit (the EG2 stroke)
+OPENING_MM = EG2_SIM.mm_per_unit  # mm per opening unit (the simulated EG2's stroke)
 
 
 @dataclass

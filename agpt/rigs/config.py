@@ -10,7 +10,7 @@ import math
 from dataclasses import dataclass, fields
 
 from agpt.hardware.base import GripperCommand
-from agpt.hardware.profiles import EG2_4C2, GripperProfile
+from agpt.hardware.profiles import EG2_4C2, DeviceProfile
 
 #: The arm program's phases, in order.
 PHASES = ("grasp", "lifting", "lifted")
@@ -46,7 +46,7 @@ class RigConfig:
     pull_rise_s: float = 1.0
     # The device as the host sees it (what agpt-controller's _run_hw expects): an EG2 Modbus RTU
     # slave, or the EG2-4B1's framed protocol for a FramedGripperProfile (``eg2-4b1``).
-    profile: GripperProfile = EG2_4C2
+    profile: DeviceProfile = EG2_4C2
     slave_id: int = 1
     turnaround_s: float = 0.001  # reply turnaround of the emulated slave (plus wire time)
     #: Behind real time by more than this (host stalled): skip ahead, counted in frames_skipped,

@@ -60,7 +60,7 @@ from agpt.hardware.emulated.eg2_4b_slave import EG2FrameSlave
 from agpt.hardware.emulated.faults import FaultConfig, FaultInjector
 from agpt.hardware.emulated.modbus_slave import EG2ModbusSlave
 from agpt.hardware.emulated.tactile_board import TactileBoardEmulator
-from agpt.hardware.profiles import FramedGripperProfile, GripperProfile, ModbusGripperProfile
+from agpt.hardware.profiles import DeviceProfile, FramedGripperProfile, ModbusGripperProfile
 from agpt.rigs.arm_program import ArmProgram
 from agpt.rigs.config import PHASES, DeviceCall, RigConfig, RigEvent, RigStatus
 from agpt.rigs.devices import CatchUpArm, LockedGripper
@@ -183,7 +183,7 @@ class SimRig:
         return float(self.world.object.width_mm)
 
     @property
-    def host_profile(self) -> GripperProfile:
+    def host_profile(self) -> DeviceProfile:
         """The register profile with the simulated gripper's force scale and stroke: what a host
         must use to read ``force_n`` in true newtons (the sim's force = 1000 is 20 N, the
         shipped ``eg2-4c2`` profile says 40 N; device units on the wire are the same)."""

@@ -11,8 +11,6 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from agpt.sim.skin import N_PAD_TAXELS
-
 F64 = npt.NDArray[np.float64]
 _XYZ = np.arange(3)
 
@@ -51,11 +49,13 @@ def map_contacts(
     obj: int,
     table: int,
     taxel_of: list[int],
+    taxels_per_pad: int,
 ) -> ContactMap:
     """Index arrays for the active taxel-object contacts of the present contact list.
 
     ``geom``/``adr``: the contacts' geom pairs and efc addresses; ``obj``, ``table``: those geoms'
-    ids; ``taxel_of``: the taxel index (0..31) of each geom, -1 for geoms that are no taxel.
+    ids; ``taxel_of``: the taxel index (0..31 on our pads) of each geom, -1 for geoms that are no
+    taxel; ``taxels_per_pad``: the pad profile's, so that a taxel index names its pad.
     """
     on_table = False
     idx: list[int] = []
@@ -92,7 +92,7 @@ def map_contacts(
         rows=rows,
         taxel=tx,
         sign=np.array(sign)[:, None],
-        pad_xyz=((tx // N_PAD_TAXELS)[:, None] * 3 + _XYZ).reshape(-1),
+        pad_xyz=((tx // taxels_per_pad)[:, None] * 3 + _XYZ).reshape(-1),
         contacts=contacts,
         efc_rows=efc_rows,
     )

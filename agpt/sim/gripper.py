@@ -18,7 +18,8 @@ Semantics follow the real device (its register profile: agpt.hardware.profiles, 
   latched, motion commands raise :class:`DeviceFault` and the fingers hold where they are;
   ``clear_error()`` clears it.
 
-Maximum grip force: 20 N at force = 1000 (EG2-4B class: 10-30 N peak). See docs/simulator.md.
+Stroke, maximum grip force and speed are the profile's (:data:`agpt.profiles.EG2_SIM`: 70 mm,
+20 N at force = 1000, EG2-4B class: 10-30 N peak). See docs/simulator.md.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from agpt.hardware.base import (
     GripperStatus,
 )
 from agpt.hardware.errors import DeviceFault, HardwareError
+from agpt.profiles import EG2_SIM, GripperProfile
 from agpt.sim.host import SimHost
 
 
@@ -51,9 +53,10 @@ class GripperFault(enum.IntFlag):
 
 @dataclass(frozen=True, slots=True)
 class GripperConfig:
-    max_force_n: float = 20.0  # grip force at force = 1000 (see module doc)
-    stroke_mm: float = 70.0  # gap at opening = 1000
-    max_speed_mm_s: float = 70.0  # gap closing rate at speed = 1000 (full stroke in 1 s)
+    """The simulated device: its mechanics (``profile``: stroke, force and speed at 1000 units)
+    and the dynamics around them."""
+
+    profile: GripperProfile = EG2_SIM
     command_latency_s: float = 0.004  # 3-register Modbus write (~1.9 ms on the wire) + reaction
     position_tolerance_mm: float = 0.3  # "target reached"
     stall_fraction: float = 0.8  # force >= this x limit and not moving = stopped on object
@@ -63,6 +66,21 @@ class GripperConfig:
     over_temperature_c: float = 70.0
     idle_current_ma: float = 120.0
     current_ma_per_n: float = 60.0
+
+    @property
+    def max_force_n(self) -> float:
+        """Grip force at force = 1000."""
+        return self.profile.max_force_n
+
+    @property
+    def stroke_mm(self) -> float:
+        """Gap at opening = 1000."""
+        return self.profile.stroke_mm
+
+    @property
+    def max_speed_mm_s(self) -> float:
+        """Gap closing rate at speed = 1000."""
+        return self.profile.max_speed_mm_s
 
 
 class SimGripper(Gripper):

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from agpt.hardware.base import TAXEL_COLS, TAXEL_ROWS
+from agpt.profiles import PadProfile
 from agpt.sim.catalog import ObjectSpec
 
 
@@ -166,24 +166,25 @@ def build_mjcf(
     cfg: PhysicsConfig,
     *,
     stroke_mm: float,
-    pitch_mm: float,
+    pad: PadProfile,
     base_pos_m: tuple[float, float, float],
 ) -> str:
-    """The MJCF text of one trial."""
+    """The MJCF text of one trial: the gripper's stroke, one sphere per taxel of ``pad``."""
     half_stroke = stroke_mm / 2000.0
     r = cfg.taxel_radius_mm / 1000.0
     k_pad = pad_spring_n_per_m(obj, cfg)
     c_pad = 2.0 * math.sqrt(k_pad * cfg.pad_mass_kg)  # critical damping
     solref = f"{cfg.contact_timeconst_s} 1"
-    pad_half = (TAXEL_COLS * pitch_mm / 2000.0, TAXEL_ROWS * pitch_mm / 2000.0)
+    rows, cols, pitch_mm = pad.rows, pad.cols, pad.pitch_mm
+    pad_half = (cols * pitch_mm / 2000.0, rows * pitch_mm / 2000.0)
 
-    def pad(finger: int) -> str:
+    def pad_geoms(finger: int) -> str:
         sign = 1.0 if finger == 0 else -1.0  # direction towards the centre
         out = []
-        for row in range(TAXEL_ROWS):
-            for col in range(TAXEL_COLS):
-                y = (col - (TAXEL_COLS - 1) / 2.0) * pitch_mm / 1000.0
-                z = ((TAXEL_ROWS - 1) / 2.0 - row) * pitch_mm / 1000.0
+        for row in range(rows):
+            for col in range(cols):
+                y = (col - (cols - 1) / 2.0) * pitch_mm / 1000.0
+                z = ((rows - 1) / 2.0 - row) * pitch_mm / 1000.0
                 out.append(
                     f'<geom name="taxel{finger}_{row}{col}" type="sphere" size="{r}" '
                     f'pos="{-sign * r:.6f} {y:.6f} {z:.6f}" contype="2" conaffinity="0" '
@@ -210,7 +211,7 @@ def build_mjcf(
       <body name="pad{i}">
         <joint name="pad{i}" type="slide" axis="{sign} 0 0" stiffness="{k_pad:.3f}"
                damping="{c_pad:.4f}" range="{-travel} 0.0005" limited="true"/>
-      {pad(i)}
+      {pad_geoms(i)}
       </body>
     </body>"""
 

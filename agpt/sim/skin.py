@@ -34,17 +34,16 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from agpt.hardware.base import ADC_MAX_COUNTS, N_FINGERS, TAXEL_COLS, TAXEL_ROWS
+from agpt.profiles import PAD_4X4, PadProfile
 
 F64 = npt.NDArray[np.float64]
-N_PAD_TAXELS = TAXEL_ROWS * TAXEL_COLS
 
 
 @dataclass(frozen=True, slots=True)
 class SkinConfig:
-    """Parameters of the transducer model (defaults: a soft 20x20 mm piezoresistive pad)."""
+    """Parameters of the transducer model (defaults: a soft 20x20 mm piezoresistive pad). The
+    taxel grid, its pitch and the ADC's range are the pad profile's (:class:`PadProfile`)."""
 
-    pitch_mm: float = 5.0  # taxel spacing; 4x4 at 5 mm = a 20 mm square pad
     spread_sigma_mm: float = 2.5  # elastic skin about 2-3 mm thick
     shear_stiffness_n_per_mm: float = 2.0  # pad-level tangential skin stiffness
     max_shear_shift_mm: float = 2.5  # the skin cannot stretch further than this
@@ -62,24 +61,29 @@ class SkinConfig:
     slip_vibration: float = 0.08  # relative noise on loaded taxels at the reference slip speed
     slip_vibration_ref_mm_s: float = 5.0
     noise_counts: float = 4.0  # white readout noise (1 sigma)
-    adc_max_counts: int = ADC_MAX_COUNTS
 
 
-def taxel_centres_mm(pitch_mm: float) -> F64:
-    """(16, 2) centres as (u, v): u along the columns (+y of the gripper), v down the rows."""
-    c = (np.arange(TAXEL_COLS) - (TAXEL_COLS - 1) / 2.0) * pitch_mm
-    r = (np.arange(TAXEL_ROWS) - (TAXEL_ROWS - 1) / 2.0) * pitch_mm
-    vv, uu = np.meshgrid(r, c, indexing="ij")  # row-major: index = row * 4 + col
+def _axis_mm(n: int, pitch_mm: float) -> F64:
+    """Taxel centres along one axis of ``n`` taxels, about the pad's centre."""
+    return (np.arange(n, dtype=np.float64) - (n - 1) / 2.0) * pitch_mm
+
+
+def taxel_centres_mm(pad: PadProfile = PAD_4X4) -> F64:
+    """(rows x cols, 2) centres as (u, v): u along the columns (+y of the gripper), v down the
+    rows."""
+    c = _axis_mm(pad.cols, pad.pitch_mm)
+    r = _axis_mm(pad.rows, pad.pitch_mm)
+    vv, uu = np.meshgrid(r, c, indexing="ij")  # row-major: index = row * cols + col
     return np.stack([uu.ravel(), vv.ravel()], axis=1)
 
 
-def pressure_centroid_mm(values: npt.ArrayLike, pitch_mm: float = 5.0) -> F64:
-    """Weighted centre (u, v) in mm of one pad's 16 values (forces or offset-free counts)."""
-    w = np.clip(np.asarray(values, dtype=np.float64).reshape(N_PAD_TAXELS), 0.0, None)
+def pressure_centroid_mm(values: npt.ArrayLike, pad: PadProfile = PAD_4X4) -> F64:
+    """Weighted centre (u, v) in mm of one pad's values (forces or offset-free counts)."""
+    w = np.clip(np.asarray(values, dtype=np.float64).reshape(pad.taxels_per_pad), 0.0, None)
     total = float(w.sum())
     if total <= 0.0:
         return np.zeros(2)
-    return np.asarray(w @ taxel_centres_mm(pitch_mm) / total, dtype=np.float64)
+    return np.asarray(w @ taxel_centres_mm(pad) / total, dtype=np.float64)
 
 
 class _Work:
@@ -94,32 +98,34 @@ class _Work:
 
     def __init__(self, skin: SkinModel) -> None:
         self.config = cfg = skin.config
-        shape = (N_FINGERS, N_PAD_TAXELS)
-        n_ax = N_FINGERS * 2  # rows r = pad * 2 + axis (0: u along the columns, 1: v)
-        # Square pads (4x4): both kernel axes share one set of centres.
+        pad = skin.pad
+        n_p, n_r, n_c = pad.pads, pad.rows, pad.cols
+        shape = (n_p, pad.taxels_per_pad)
+        n_ax = n_p * 2  # rows r = pad * 2 + axis (0: u along the columns, 1: v)
+        # Square pads (rows == cols): both kernel axes share one set of centres.
         axes = np.stack([skin._axis_u, skin._axis_v])
-        self.axes_j = np.tile(axes, (N_FINGERS, 1))  # (r, j): centre_j
+        self.axes_j = np.tile(axes, (n_p, 1))  # (r, j): centre_j
         self.axes_i = self.axes_j[:, :, None].copy()  # (r, i, 1): centre_i
-        self.shift = np.empty((N_FINGERS, 2))
+        self.shift = np.empty((n_p, 2))
         self.shift_u, self.shift_v = self.shift[:, 0], self.shift[:, 1]
         self.shift_col = self.shift.reshape(n_ax, 1)
-        self.norm = np.empty(N_FINGERS)
-        self.src = np.empty((n_ax, TAXEL_COLS))  # centre_j + shift
-        self.src3 = self.src.reshape(n_ax, 1, TAXEL_COLS)
-        self.dist = np.empty((n_ax, TAXEL_ROWS, TAXEL_COLS))
-        self.w = np.empty((n_ax, TAXEL_ROWS, TAXEL_COLS))
-        w4 = self.w.reshape(N_FINGERS, 2, TAXEL_ROWS, TAXEL_COLS)
+        self.norm = np.empty(n_p)
+        self.src = np.empty((n_ax, n_c))  # centre_j + shift
+        self.src3 = self.src.reshape(n_ax, 1, n_c)
+        self.dist = np.empty((n_ax, n_r, n_c))
+        self.w = np.empty((n_ax, n_r, n_c))
+        w4 = self.w.reshape(n_p, 2, n_r, n_c)
         self.wv = w4[:, 1]
         self.wu_t = w4[:, 0].transpose(0, 2, 1)
-        self.m = np.empty((N_FINGERS, TAXEL_ROWS, TAXEL_COLS))
-        self.spread = np.empty((N_FINGERS, TAXEL_ROWS, TAXEL_COLS))
+        self.m = np.empty((n_p, n_r, n_c))
+        self.spread = np.empty((n_p, n_r, n_c))
         self.spread_flat = self.spread.reshape(shape)
         self.crosstalk_t = skin._crosstalk.T  # a view, as in sample_reference
         self.local = np.empty(shape)
         self.response = np.empty(shape)
         self.tmp = np.empty(shape)
         self.reading = np.empty(shape)
-        self.reading_flat = self.reading.reshape(N_FINGERS * N_PAD_TAXELS)
+        self.reading_flat = self.reading.reshape(pad.n_taxels)
         self.z = np.empty((3, *shape))  # drift, slip vibration, white noise
         self.z_first = [self.z[:n] for n in range(4)]
         self.drift_on = cfg.drift_counts_per_sqrt_s > 0.0
@@ -138,7 +144,7 @@ class _Work:
         self.c_span = c(cfg.span_counts)
         self.c_creep_fraction = c(cfg.creep_fraction)
         self.c_noise = c(cfg.noise_counts)
-        self.c_adc_max = c(float(cfg.adc_max_counts))
+        self.c_adc_max = c(float(pad.adc_max_counts))
         self.dt_s = math.nan
         self.c_creep_a, self.c_neg_drift_decay, self.c_drift_scale = c(0.0), c(0.0), c(0.0)
 
@@ -154,24 +160,30 @@ class _Work:
 class SkinModel:
     """Stateful transducer for both pads; call :meth:`sample` once per frame (160 Hz)."""
 
-    def __init__(self, config: SkinConfig | None = None, seed: int = 0) -> None:
+    def __init__(
+        self, config: SkinConfig | None = None, seed: int = 0, pad: PadProfile = PAD_4X4
+    ) -> None:
+        if pad.rows != pad.cols:
+            raise ValueError(f"pad {pad.name}: the skin model needs a square pad (rows == cols)")
         self.config = cfg = config or SkinConfig()
+        self.pad = pad
+        n_pad = pad.taxels_per_pad
         self._rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x5C1A]))
-        self._centres = taxel_centres_mm(cfg.pitch_mm)
-        self._axis_u = (np.arange(TAXEL_COLS) - (TAXEL_COLS - 1) / 2.0) * cfg.pitch_mm
-        self._axis_v = (np.arange(TAXEL_ROWS) - (TAXEL_ROWS - 1) / 2.0) * cfg.pitch_mm
+        self._centres = taxel_centres_mm(pad)
+        self._axis_u = _axis_mm(pad.cols, pad.pitch_mm)
+        self._axis_v = _axis_mm(pad.rows, pad.pitch_mm)
         # Kernel normalisation: the sampled Gaussian summed over an unbounded grid is 1.
-        k = np.arange(-20, 21) * cfg.pitch_mm
+        k = np.arange(-20, 21) * pad.pitch_mm
         line = float(np.exp(-(k**2) / (2.0 * cfg.spread_sigma_mm**2)).sum())
         self._kernel_norm = 1.0 / line**2
-        rows = np.arange(N_PAD_TAXELS) // TAXEL_COLS
-        cols = np.arange(N_PAD_TAXELS) % TAXEL_COLS
-        same_row = (rows[:, None] == rows[None, :]) & ~np.eye(N_PAD_TAXELS, dtype=bool)
-        same_col = (cols[:, None] == cols[None, :]) & ~np.eye(N_PAD_TAXELS, dtype=bool)
+        rows = np.arange(n_pad) // pad.cols
+        cols = np.arange(n_pad) % pad.cols
+        same_row = (rows[:, None] == rows[None, :]) & ~np.eye(n_pad, dtype=bool)
+        same_col = (cols[:, None] == cols[None, :]) & ~np.eye(n_pad, dtype=bool)
         self._crosstalk = (
-            np.eye(N_PAD_TAXELS) + cfg.crosstalk_row * same_row + cfg.crosstalk_col * same_col
+            np.eye(n_pad) + cfg.crosstalk_row * same_row + cfg.crosstalk_col * same_col
         )
-        shape = (N_FINGERS, N_PAD_TAXELS)
+        shape = (pad.pads, n_pad)
         self.gain = 1.0 + cfg.gain_scatter * self._rng.standard_normal(shape)
         self.offset_counts = (
             cfg.offset_counts + cfg.offset_scatter_counts * self._rng.standard_normal(shape)
@@ -196,9 +208,9 @@ class SkinModel:
         )
         wu = np.exp(inv * du * du)
         wv = np.exp(inv * dv * dv)
-        grid = normal_n.reshape(-1, TAXEL_ROWS, TAXEL_COLS)
+        grid = normal_n.reshape(-1, self.pad.rows, self.pad.cols)
         out = self._kernel_norm * (wv @ grid @ wu.transpose(0, 2, 1))
-        return np.asarray(out.reshape(-1, N_PAD_TAXELS), dtype=np.float64)
+        return np.asarray(out.reshape(-1, self.pad.taxels_per_pad), dtype=np.float64)
 
     def shear_shift_mm(self, tangential_n: F64) -> F64:
         """Stage 2: (2,) tangential pad force (u, v) -> (2,) pattern shift in mm, capped."""
@@ -235,7 +247,7 @@ class SkinModel:
         w = np.multiply(k.c_inv, k.dist, out=k.w)
         np.multiply(w, k.dist, out=w)
         np.exp(w, out=w)
-        np.matmul(k.wv, normal_n.reshape(N_FINGERS, TAXEL_ROWS, TAXEL_COLS), out=k.m)
+        np.matmul(k.wv, normal_n.reshape(k.m.shape), out=k.m)
         np.matmul(k.m, k.wu_t, out=k.spread)
         np.multiply(k.c_kernel_norm, k.spread, out=k.spread)
         # Stage 3: crosstalk.
@@ -297,7 +309,7 @@ class SkinModel:
         The specification of ``sample``: same state updates, same random draws, same counts.
         """
         cfg = self.config
-        shift = np.stack([self.shear_shift_mm(tangential_n[p]) for p in range(N_FINGERS)])
+        shift = np.stack([self.shear_shift_mm(tangential_n[p]) for p in range(self.pad.pads)])
         local = self.spread(normal_n, shift) @ self._crosstalk.T
         response = cfg.span_counts * (1.0 - np.exp(-np.clip(local, 0.0, None) / cfg.force_sat_n))
         # Creep: first-order rise towards creep_fraction of the present response.
@@ -314,6 +326,6 @@ class SkinModel:
             reading += level * response * self._rng.standard_normal(local.shape)
         if cfg.noise_counts > 0.0:
             reading += cfg.noise_counts * self._rng.standard_normal(local.shape)
-        counts = np.clip(np.rint(reading), 0, cfg.adc_max_counts)
-        out: npt.NDArray[np.uint16] = counts.astype(np.uint16).reshape(N_FINGERS * N_PAD_TAXELS)
+        counts = np.clip(np.rint(reading), 0, self.pad.adc_max_counts)
+        out: npt.NDArray[np.uint16] = counts.astype(np.uint16).reshape(self.pad.n_taxels)
         return out

@@ -21,13 +21,14 @@ import numpy as np
 import numpy.typing as npt
 
 from agpt.hardware.base import N_FINGERS, Pose, TactileFrame
+from agpt.profiles import PAD_4X4, PadProfile
 from agpt.sim.arm import SimArm
 from agpt.sim.catalog import ObjectSpec
 from agpt.sim.contacts import empty_contact_map, map_contacts
 from agpt.sim.disturbances import Disturbance, DisturbanceSet
 from agpt.sim.gripper import GripperConfig, SimGripper
 from agpt.sim.model import PhysicsConfig, WallCurve, build_mjcf
-from agpt.sim.skin import N_PAD_TAXELS, SkinConfig, SkinModel
+from agpt.sim.skin import SkinConfig, SkinModel
 from agpt.sim.tactile import SimTactile, TactileConfig
 from agpt.sim.truth import SimTruth, TruthConfig, TruthState
 
@@ -60,6 +61,7 @@ class SimWorld:
         seed: int = 0,
         physics: PhysicsConfig | None = None,
         gripper: GripperConfig | None = None,
+        pad: PadProfile = PAD_4X4,
         skin: SkinConfig | None = None,
         tactile: TactileConfig | None = None,
         truth: TruthConfig | None = None,
@@ -71,6 +73,9 @@ class SimWorld:
         self.seed = int(seed)
         self.physics = physics or PhysicsConfig()
         self.gripper_config = gripper or GripperConfig()
+        if pad.pads != N_FINGERS:
+            raise ValueError(f"pad {pad.name}: the simulated gripper has {N_FINGERS} fingers")
+        self.pad = pad
         self.skin_config = skin or SkinConfig()
         self.tactile_config = tactile or TactileConfig()
         self.truth_config = truth or TruthConfig()
@@ -81,7 +86,7 @@ class SimWorld:
             obj,
             self.physics,
             stroke_mm=self.gripper_config.stroke_mm,
-            pitch_mm=self.skin_config.pitch_mm,
+            pad=pad,
             base_pos_m=(0.0, 0.0, grasp_z + approach_mm / 1000.0),
         )
         self.mjcf = xml
@@ -99,10 +104,11 @@ class SimWorld:
         self._grip_body = m.body("gripper").id
         self._obj_dof = int(m.jnt_dofadr[m.joint("object").id])
         self._taxel_of_geom = np.full(m.ngeom, -1, dtype=np.int64)
-        for pad in range(N_FINGERS):
-            for t in range(N_PAD_TAXELS):
-                gid = m.geom(f"taxel{pad}_{t // 4}{t % 4}").id
-                self._taxel_of_geom[gid] = pad * N_PAD_TAXELS + t
+        per_pad = pad.taxels_per_pad
+        for finger in range(pad.pads):
+            for t in range(per_pad):
+                gid = m.geom(f"taxel{finger}_{t // pad.cols}{t % pad.cols}").id
+                self._taxel_of_geom[gid] = finger * per_pad + t
         self._taxel_of_geom_list: list[int] = self._taxel_of_geom.tolist()
         # The contact list is mapped to taxels once per change of the list (geoms, efc rows),
         # not once per frame: during a hold it stays the same for seconds.
@@ -130,11 +136,11 @@ class SimWorld:
         self._grip_rot = d.xmat[self._grip_body].reshape(3, 3)
         self._grip_rot_t = self._grip_rot.T
         self._obj_rot = self._obj_xmat.reshape(3, 3)
-        self._taxel_normal = np.zeros((N_FINGERS, N_PAD_TAXELS))
+        self._taxel_normal = np.zeros((pad.pads, per_pad))
         self._taxel_normal_flat = self._taxel_normal.reshape(-1)
         self._truth = TruthState()
         self._tangential_world_flat = self._truth.tangential_world.reshape(-1)
-        self.skin = SkinModel(self.skin_config, seed)
+        self.skin = SkinModel(self.skin_config, seed, pad)
         self.gripper = SimGripper(self, self.gripper_config)
         self.tactile = SimTactile(self, self.tactile_config)
         self.arm = SimArm(self)
@@ -285,7 +291,12 @@ class SimWorld:
         key = geom.tobytes() + adr.tobytes()
         if key != self._contact_key:
             self._contact_map = map_contacts(
-                geom, adr, self._obj_geom, self._table_geom, self._taxel_of_geom_list
+                geom,
+                adr,
+                self._obj_geom,
+                self._table_geom,
+                self._taxel_of_geom_list,
+                self.pad.taxels_per_pad,
             )
             self._contact_key = key
         cm = self._contact_map
@@ -302,7 +313,7 @@ class SimWorld:
             # The contact force acts from geom1 on geom2; flip so it is the object's on the pad.
             f_on_pad *= cm.sign
             self._taxel_normal_flat[:] = np.bincount(
-                cm.taxel, weights=np.maximum(f[:, 0], 0.0), minlength=N_FINGERS * N_PAD_TAXELS
+                cm.taxel, weights=np.maximum(f[:, 0], 0.0), minlength=self.pad.n_taxels
             )
             self._tangential_world_flat[:] = np.bincount(
                 cm.pad_xyz, weights=f_on_pad.reshape(-1), minlength=N_FINGERS * 3

@@ -26,7 +26,7 @@ import pytest
 
 from agpt.hardware import open_gripper
 from agpt.hardware.eg2 import EG2Config
-from agpt.hardware.profiles import EG2_4B1, EG2_4C2, GripperProfile
+from agpt.hardware.profiles import EG2_4B1, EG2_4C2, DeviceProfile
 from agpt.hardware.tactile import SerialTactileSensor
 
 pytestmark = [pytest.mark.sim, pytest.mark.slow]
@@ -62,7 +62,7 @@ def make_rig() -> Iterator[Callable[..., Any]]:
 
     rigs: list[SimRig] = []
 
-    def factory(profile: GripperProfile = EG2_4B1, **changes: Any) -> SimRig:
+    def factory(profile: DeviceProfile = EG2_4B1, **changes: Any) -> SimRig:
         rig = SimRig(RigConfig(profile=profile, **changes))
         rigs.append(rig)
         return rig.start()

@@ -14,7 +14,7 @@ import time
 from agpt.hardware.base import Gripper
 from agpt.hardware.emulated.faults import FaultInjector
 from agpt.hardware.emulated.pty import PtyDevice
-from agpt.hardware.profiles import GripperProfile
+from agpt.hardware.profiles import DeviceProfile
 
 #: A request that stays incomplete this long is dropped. Modbus says 3.5 character times (0.3 ms
 #: at 115200); a pty under load delivers one write in pieces with far larger gaps, so the
@@ -28,7 +28,7 @@ class GripperSlave(PtyDevice):
     def __init__(
         self,
         device: Gripper,
-        profile: GripperProfile,
+        profile: DeviceProfile,
         slave_id: int,
         injector: FaultInjector | None,
         turnaround_s: float,

@@ -40,6 +40,7 @@ from agpt.hardware.base import (
     TactileFrame,
     TactileSensor,
 )
+from agpt.profiles import EG2_SIM
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,7 +52,7 @@ class KinematicGripperParams:
     object_opening: float | None = None  # contact width of the object in the fingers; None: none
     stiffness: float = 20.0  # force units per opening unit of squeeze past the contact width
     max_force_n: float = 40.0
-    stroke_mm: float = 70.0
+    stroke_mm: float = EG2_SIM.stroke_mm
     initial_opening: float = 1000.0
     settle_units: float = 1.0  # |error| below which the fingers count as arrived
     idle_current_ma: int = 60
