@@ -11,7 +11,7 @@ One file per model in ``models/``:
 Tensor names and metadata fields are listed in ``docs/model_files.md``. Files are written to a
 temporary name and renamed, so a failed export never leaves a half-written model behind.
 
-Command line (``tools/export_weights.py`` or ``agpt-export-weights``)::
+Command line (``agpt-export-weights``, :mod:`agpt.cli.export`; or ``tools/export_weights.py``)::
 
     agpt-export-weights initial-grasp CKPT.pt --out models/initial_grasp.safetensors
     agpt-export-weights adaptation CKPT.pt --out models/adaptation.safetensors
@@ -21,12 +21,7 @@ Command line (``tools/export_weights.py`` or ``agpt-export-weights``)::
 
 from __future__ import annotations
 
-import argparse
-import pickle
-import sys
-from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -55,7 +50,6 @@ __all__ = [
     "export_stability",
     "export_stability_ensemble",
     "gmm_full_parameters",
-    "main",
     "write_model_file",
     "write_placeholders",
 ]
@@ -98,85 +92,3 @@ def write_placeholders(out_dir: str | Path, seed: int = 0) -> list[Path]:
         export_adaptation(policy, out_dir / "adaptation.safetensors", placeholder=True),
     ]
     return paths
-
-
-def _load_pickle(path: Path) -> Any:
-    try:
-        with path.open("rb") as fh:
-            return pickle.load(fh)  # trusted, locally produced files only
-    except (OSError, pickle.UnpicklingError, EOFError, AttributeError, ImportError) as exc:
-        raise ValueError(f"{path}: cannot unpickle ({exc})") from exc
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="agpt-export-weights", description="Export trained models to models/*.safetensors"
-    )
-    sub = parser.add_subparsers(dest="what", required=True)
-    for name in ("initial-grasp", "adaptation"):
-        p = sub.add_parser(
-            name, help=f"a torch checkpoint (agpt.learning.nets.save_checkpoint) -> {name}"
-        )
-        p.add_argument("checkpoint", type=Path)
-        p.add_argument("--out", type=Path, required=True)
-    p = sub.add_parser(
-        "stability", help="a pickled StabilityEstimator or GaussianMixture -> stability"
-    )
-    p.add_argument(
-        "model", type=Path, help="pickled agpt StabilityEstimator or sklearn GaussianMixture"
-    )
-    p.add_argument(
-        "--unstable", type=Path, help="pickled GaussianMixture of unstable grasps (ratio mode)"
-    )
-    p.add_argument(
-        "--threshold", type=float, help="threshold (required for a bare GaussianMixture)"
-    )
-    p.add_argument("--out", type=Path, required=True)
-    p = sub.add_parser("placeholders", help="untrained models of the right shapes")
-    p.add_argument("--out-dir", type=Path, default=Path("models"))
-    p.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args(argv)
-
-    try:
-        written: list[Path]
-        if args.what == "placeholders":
-            written = write_placeholders(args.out_dir, args.seed)
-        elif args.what in ("initial-grasp", "adaptation"):
-            from agpt.learning.nets import AttentionPolicyNet, InitialGraspMlp, load_checkpoint
-
-            module = load_checkpoint(args.checkpoint)
-            if args.what == "initial-grasp":
-                if not isinstance(module, InitialGraspMlp):
-                    raise ValueError(
-                        f"{args.checkpoint}: holds an adaptation policy, not an initial grasp net"
-                    )
-                written = [export_initial_grasp(module, args.out)]
-            else:
-                if not isinstance(module, AttentionPolicyNet):
-                    raise ValueError(
-                        f"{args.checkpoint}: holds an initial grasp net, not an adaptation policy"
-                    )
-                written = [export_adaptation(module, args.out)]
-        else:
-            obj = _load_pickle(args.model)
-            if hasattr(obj, "save") and hasattr(obj, "threshold_"):
-                written = [obj.save(args.out)]
-            else:
-                if args.threshold is None:
-                    raise ValueError(
-                        "--threshold is required when exporting a bare GaussianMixture"
-                    )
-                unstable = _load_pickle(args.unstable) if args.unstable else None
-                written = [
-                    export_stability(obj, args.out, threshold=args.threshold, unstable_gmm=unstable)
-                ]
-    except ValueError as exc:
-        print(f"agpt-export-weights: error: {exc}", file=sys.stderr)
-        return 2
-    for path in written:
-        print(f"wrote {path} ({path.stat().st_size} bytes)")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

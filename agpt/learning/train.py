@@ -1,8 +1,5 @@
-"""agpt-train: the three models from the datasets, exported to models/ with a training report.
-
-    agpt-train --data data/ --test-data data_test/ --out models/ --report docs/training/
-    agpt-train --data data/ --set adaptation.epochs=20 --set grasp.lr=0.01
-    agpt-train --data data/ --config train.toml     # [grasp] / [stability] / [adaptation] tables
+"""Training: the three models from the datasets, exported to models/ with a training report
+(the command ``agpt-train``: :mod:`agpt.cli.train`).
 
 Features come from :mod:`agpt.features` (the definition the controller runs), computed per
 episode from ``episodes/`` with the calibration the controller takes: the first
@@ -14,9 +11,7 @@ objects no model saw.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import sys
 import time
 import tomllib
 from collections.abc import Sequence
@@ -60,7 +55,6 @@ __all__ = [
     "load_episode_features",
     "load_sets",
     "load_train_config",
-    "main",
     "train_all",
     "write_report",
 ]
@@ -342,46 +336,3 @@ def load_train_config(path: Path | None, overrides: Sequence[str]) -> TrainConfi
                 items.append(f"{section}={table}")
         cfg = _apply_overrides(cfg, items, str(path))
     return _apply_overrides(cfg, overrides, "--set")
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    args_in = list(sys.argv[1:] if argv is None else argv)
-    if args_in[:1] == ["stability"]:  # a stability estimator from a table (agpt.learning.table)
-        from agpt.learning.table import main as table_main
-
-        return table_main(args_in[1:])
-    p = argparse.ArgumentParser(
-        prog="agpt-train",
-        description="Train, evaluate and export the three models "
-        "(agpt-train stability --help: a stability estimator from a CSV table)",
-    )
-    p.add_argument(
-        "--data", type=Path, required=True, help="dataset directory (tools/make_datasets.py)"
-    )
-    p.add_argument("--test-data", type=Path, help="a dataset on the test objects, for figures only")
-    p.add_argument("--out", type=Path, default=Path("models"), help="where the model files go")
-    p.add_argument("--report", type=Path, default=Path("report/training"), help="report directory")
-    p.add_argument("--config", type=Path, help="TOML with [grasp] [stability] [adaptation] tables")
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="SECTION.FIELD=VALUE",
-        help="override a hyper-parameter, e.g. --set adaptation.epochs=20",
-    )
-    args = p.parse_args(argv)
-    try:
-        cfg = load_train_config(args.config, args.set)
-        report = train_all(cfg, args.data, args.out, args.report, args.test_data)
-    except (TrainingDataError, ValueError) as exc:
-        print(f"agpt-train: error: {exc}", file=sys.stderr)
-        return 2
-    print((args.report / "report.md").read_text())
-    print(
-        f"trained in {report['train_seconds_total']:.0f} s; wrote {', '.join(report['exported'])}"
-    )
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -10,8 +10,8 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from agpt.cli.export import main as export_main  # noqa: E402
 from agpt.core import load_adaptation, load_initial_grasp, load_stability  # noqa: E402
-from agpt.learning.export import main as export_main  # noqa: E402
 from agpt.learning.export import write_model_file  # noqa: E402
 from agpt.learning.nets import AttentionPolicyNet, InitialGraspMlp, save_checkpoint  # noqa: E402
 from tests.core.helpers import synthetic_gmm  # noqa: E402

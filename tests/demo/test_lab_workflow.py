@@ -284,7 +284,7 @@ def test_train_and_run_the_lab_models_on_hardware(
     models = tmp / "models"
     train = subprocess.run(
         [
-            sys.executable, "-m", "agpt.learning.train", "--data", str(built["out"]),
+            sys.executable, "-m", "agpt.cli.train", "--data", str(built["out"]),
             "--out", str(models), "--report", str(tmp / "report"),
             "--set", "val_objects=1", "--set", "grasp.epochs=5", "--set", "adaptation.epochs=3",
         ],

@@ -140,7 +140,7 @@ def test_command_writes_model_and_report(tmp_path: Path, capsys: pytest.CaptureF
 
 
 def test_train_entry_point_dispatches(tmp_path: Path) -> None:
-    from agpt.learning.train import main as train_main
+    from agpt.cli.train import main as train_main
 
     src = _synthetic(tmp_path / "t.csv")
     args = ["stability", "--csv", str(src), "--label-column", "slipped", "--group-column"]

@@ -13,6 +13,7 @@ import pytest
 pytest.importorskip("mujoco")
 torch = pytest.importorskip("torch")
 
+from agpt.cli.train import main  # noqa: E402
 from agpt.core import load_adaptation, load_initial_grasp, load_stability  # noqa: E402
 from agpt.demo.datasets import DatasetConfig, build_datasets  # noqa: E402
 from agpt.learning.train import (  # noqa: E402
@@ -21,7 +22,6 @@ from agpt.learning.train import (  # noqa: E402
     load_episode_features,
     load_sets,
     load_train_config,
-    main,
     train_all,
 )
 
