@@ -11,12 +11,8 @@ One file per model in ``models/``:
 Tensor names and metadata fields are listed in ``docs/model_files.md``. Files are written to a
 temporary name and renamed, so a failed export never leaves a half-written model behind.
 
-Command line (``agpt-export-weights``, :mod:`agpt.cli.export`; or ``tools/export_weights.py``)::
-
-    agpt-export-weights initial-grasp CKPT.pt --out models/initial_grasp.safetensors
-    agpt-export-weights adaptation CKPT.pt --out models/adaptation.safetensors
-    agpt-export-weights stability ESTIMATOR_OR_GMM.pkl [--unstable GMM.pkl --threshold T] --out ...
-    agpt-export-weights placeholders --out-dir models
+The command line is ``agpt-export-weights`` (:mod:`agpt.cli.export`; or
+``tools/export_weights.py``).
 """
 
 from __future__ import annotations
