@@ -40,14 +40,15 @@ from agpt.control.states import STATE_CODES, State
 from agpt.eval.controllers import BY_NAME, CONTROLLERS
 from agpt.eval.slip_servo import SlipServoParams
 from agpt.eval.spec import LOST_TICKS, RunSpec, Series
+from agpt.profiles import EG2_SIM
 from agpt.sim.catalog import ObjectSpec
 from agpt.sim.disturbances import Pour
 
 F64 = npt.NDArray[np.float64]
 BOOL = npt.NDArray[np.bool_]
 
-#: The simulated gripper's force at force = 1000 (docs/simulator.md, "Why 20 N").
-MAX_FORCE_N = 20.0
+#: The simulated gripper's force at force = 1000 (docs/simulator.md, "Why 20 N"): the profile's.
+MAX_FORCE_N = EG2_SIM.max_force_n
 APPROACH_MM = 30.0
 #: Before the first hold: calibration, approach, close, initial grasp, lift (measured 2-3 s).
 PRE_HOLD_BUDGET_S = 7.0
@@ -228,6 +229,7 @@ def _run_controller(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
 # -- the scripted expert -------------------------------------------------------------------------
 def _run_expert(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
     from agpt.demo.expert import ScriptedExpert
+    from agpt.sim.lift import LiftProgram
     from agpt.sim.world import SimWorld
 
     cfg = ControllerConfig()
@@ -257,23 +259,21 @@ def _run_expert(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
     }
     watch = Watch(spec)
     windows: list[tuple[float, float]] = []
-    lifting = False
+    lift = LiftProgram(world, cfg.lift_mm, cfg.lift_speed_mm_s)
     command = 1000.0
     n = 0
     while n < n_max:
         t = world.t_s
         gs = world.gripper.read_state()
         truth = world.truth()
-        # The protocol around the operator (as agpt.demo.trial): lift once the operator judges
-        # the grasp stable, then the disturbances, timed from the end of the lift.
+        # The one lift-then-disturb program (agpt.sim.lift): lift once the operator judges the
+        # grasp stable, then the disturbances, timed from the end of the lift.
         first_hold = False
-        if op.phase == "hold" and not lifting and watch.t_hold is None:
-            world.arm.move_to(world.grasp_pose((0.0, 0.0, cfg.lift_mm)), cfg.lift_speed_mm_s / 1e3)
+        step = lift.step(ready=op.phase == "hold", holding=op.phase == "lift")
+        if step == "lift":
             op.phase = "lift"
-            lifting = True
-        elif lifting and op.phase == "lift" and not world.arm.is_moving():
+        elif step == "lifted":
             op.phase = "hold"
-            lifting = False
             first_hold = True
             for d in spec.disturbances:
                 world.add_disturbance(replace(d, start_s=d.start_s + t))
