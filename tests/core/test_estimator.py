@@ -285,7 +285,7 @@ def test_auto_combine_picks_the_cross_validated_best_way_and_mode() -> None:
     ).fit(X, y, groups=groups)
     assert set(stack.selection_["combine_cv_auc"]) == {"density stack", "ratio stack"}
     assert stack.selection_["combine"] == "stack"
-    with pytest.raises(ValueError, match="select_grid.combine='mean'"):
+    with pytest.raises(ValueError, match=r"select_grid\.combine='mean'"):
         StabilityEstimator(select=True, select_grid=_small_grid(combine="mean")).fit(
             X, y, groups=groups
         )
