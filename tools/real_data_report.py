@@ -109,7 +109,8 @@ DEV_FOLDS = (0, 1, 2)
 ABLATION: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("single best candidate, calibrated", "grid", {"combine": "best"}),
     ("single best candidate, uncalibrated", "grid", {"combine": "best", "calibrate": False}),
-    ("stacked, no Platt step", "grid", {"calibrate": False}),
+    ("always the stack", "grid", {"combine": "stack"}),
+    ("stacked, no Platt step", "grid", {"combine": "stack", "calibrate": False}),
     ("compression none only", "grid", {"compressions": ("none",)}),
     ("compression quantile only", "grid", {"compressions": ("quantile",)}),
     ("compression woe only", "grid", {"compressions": ("woe",)}),
@@ -279,7 +280,8 @@ def main() -> int:
 
     shipped_row = evals[0]
     ab_rows = [
-        f"| shipped: {len(shipped.members_)}-member stack over the default candidate space | "
+        f"| shipped: combine auto over the default candidate space ({sel['combine']}, "
+        f"{len(shipped.members_)} members, on all rows) | "
         f"**{shipped_e['auc']:.4f}** | {shipped_e['mean_fold_auc']:.4f} | "
         f"{blind_auc[shipped_row.name]:.4f} | {shipped_e['accuracy']:.3f} | "
         f"{shipped_row.seconds:.0f} |",
@@ -363,9 +365,14 @@ def main() -> int:
         *(ab_rows if ablation else ["| (run without --no-ablation) | | | | | |"]),
         "",
         "* **stacking and calibration**: one winner of a noisy inner selection against a "
-        "non-negative logistic stack of the candidates' out-of-fold scores; the Platt step "
-        "maps each training set's model to a log-odds of stable, so models selected on "
-        "different folds share a scale (what the pooled ROC ranks across folds).",
+        "non-negative logistic stack of the candidates' out-of-fold scores. `combine = auto` "
+        "(the default) takes whichever of the two scores higher when the combining is itself "
+        "cross-validated over the inner folds: a stack fitted and judged on the same "
+        "out-of-fold scores is optimistic. On this table the two are level; on the simulated "
+        "sets (nine training objects) the stack lowered the held-out AUC and auto takes the "
+        "single best (docs/training/sim_selection.md). The Platt step maps each training "
+        "set's model to a log-odds of stable, so models selected on different folds share a "
+        "scale (what the pooled ROC ranks across folds).",
         "* **compression**: `quantile` Gaussianises each electrode through 50 knots of its "
         "training values; `woe` maps each electrode to the log-odds of stable among the "
         "training rows nearest to each of 6 quantile knots (prior 2 per class and knot), a "
@@ -391,8 +398,11 @@ def main() -> int:
         *effect_table(sel),
         "",
         f"The model: `{sel['label']}` + bias {shipped.bias_:.3g} "
-        f"(stacked inner CV ROC AUC {sel['cv_auc']:.4f}, best single candidate "
-        f"{sel['best_single_cv_auc']:.4f}).",
+        f"(combine {sel['combine']}, mode {sel['mode']}; inner CV ROC AUC {sel['cv_auc']:.4f}, "
+        f"best single candidate {sel['best_single_cv_auc']:.4f}; the combining "
+        "cross-validated: "
+        + ", ".join(f"{k} {v:.4f}" for k, v in sel["combine_cv_auc"].items())
+        + ").",
         "",
         "## The 72-d model in the C++ core",
         "",

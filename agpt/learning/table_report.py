@@ -137,7 +137,15 @@ def write_report(
             "",
             f"Settings chosen by its own grouped {sel['folds']}-fold cross-validation "
             f"(CV ROC AUC {sel['cv_auc']:.3f}, {len(sel['tried'])} settings tried in "
-            f"{sel['seconds']:.0f} s): `{sel['label']}`, mode {sel['mode']}.",
+            f"{sel['seconds']:.0f} s): `{sel['label']}`, mode {sel['mode']}, combine "
+            f"{sel['combine']}"
+            + (
+                " (the combining cross-validated: "
+                + ", ".join(f"{k} {v:.3f}" for k, v in sel["combine_cv_auc"].items())
+                + ")."
+                if sel.get("combine_cv_auc")
+                else "."
+            ),
         ]
     md += [
         "",
