@@ -78,6 +78,8 @@ class StabilityTrainConfig:
     #: auto, density vs ratio) by grouped cross-validation over the objects (see
     #: StabilityEstimator.select); off by default, the settings above are then used as given.
     select: bool = False
+    #: With select: how the candidates are combined (SelectGrid.combine: auto | stack | best).
+    combine: str = "auto"
 
 
 @dataclass
@@ -270,7 +272,7 @@ def fit_adaptation(
 
 
 def fit_stability(x: F64, y: np.ndarray, groups: np.ndarray, cfg: StabilityTrainConfig) -> Any:
-    from agpt.learning.stability import StabilityEstimator
+    from agpt.learning.stability import SelectGrid, StabilityEstimator
 
     if cfg.compress not in ("log1p", "none"):
         raise ValueError(f"stability.compress={cfg.compress!r}: expected log1p or none")
@@ -287,6 +289,7 @@ def fit_stability(x: F64, y: np.ndarray, groups: np.ndarray, cfg: StabilityTrain
         compress_factor=cfg.compress_factor,
         range_min_j=cfg.range_min_j,
         select=cfg.select,
+        select_grid=SelectGrid(combine=cfg.combine),
     )
     return est.fit(x, y, groups=groups)
 
