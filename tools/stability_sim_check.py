@@ -70,6 +70,7 @@ def main() -> int:
             "test": int((yte == 0).sum()),
         },
         "held_out_objects": val,
+        "train_objects": sorted({str(o) for o in sets.stab_obj[tr]}),
     }
     t0 = time.perf_counter()
     est = fit_stability(xtr, ytr, sets.stab_obj[tr], sc)
@@ -94,6 +95,7 @@ def main() -> int:
         "test_auc": _auc(yte, stack.score(xte)),
     }
     out["selected"]["combine"] = est.selection_["combine"]
+    out["selected"]["folds"] = est.selection_["folds"]
     out["selected"]["combine_cv_auc"] = est.selection_["combine_cv_auc"]
     for mode in ("density", "ratio"):
         e = fit_stability(
@@ -126,6 +128,7 @@ def write_report(args: argparse.Namespace, out: dict) -> None:  # type: ignore[t
     sel = out["selected"]
     stk = out["selected, always the stack"]
     nosel = max(out[f"{m}, no selection"]["held_out_auc"] for m in ("density", "ratio"))
+    n_obj, folds = len(out["train_objects"]), sel["folds"]
     methods = [k for k, v in out.items() if isinstance(v, dict) and "held_out_auc" in v]
     md = [
         "# The stability estimator's model selection on the simulated sets",
@@ -150,11 +153,13 @@ def write_report(args: argparse.Namespace, out: dict) -> None:  # type: ignore[t
         "",
         f"Held-out objects: the selection (auto) {sel['held_out_auc']:.3f}, always the "
         f"stack {stk['held_out_auc']:.3f}, no selection {nosel:.3f} (the better mode). "
-        "The selection's inner folds hold two or three of the nine training objects each; a "
-        "stack fitted and judged on the same out-of-fold scores can fit those objects' "
-        "particulars, which cross-validating the combining itself (combine auto) detects. On "
-        "the real BioTac table, with 33 training objects a fold, the two are level "
-        "(docs/training/real_data.md).",
+        f"The selection's {folds} inner folds split the {n_obj} training objects "
+        f"({n_obj // folds} to {-(-n_obj // folds)} a fold). A stack fitted and judged on the "
+        "same out-of-fold scores can fit those few objects' particulars; cross-validating the "
+        "combining itself took "
+        + ("the single best candidate" if sel["combine"] == "best" else "the stack")
+        + " here. docs/training/real_data.md has the "
+        "same choice on the real BioTac table.",
         "",
     ]
     (args.report / "sim_selection.md").write_text("\n".join(md))

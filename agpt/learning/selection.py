@@ -50,7 +50,11 @@ class SelectGrid:
     best candidate chosen on the other folds' out-of-fold scores, then applied to the fold's).
     A stack fitted and judged on the same scores is optimistic: on a few objects it fits their
     particulars, and on the simulated sets (nine training objects) the single best candidate
-    generalises better. With ``calibrate`` the combined score is mapped to a log-odds of stable
+    generalises better. The figure ranks the ways; it is not an unbiased estimate (a fold's
+    out-of-fold scores come from mixtures that saw the other folds, and the candidates were
+    screened on every fold). Each way is Platt-scaled inside every fold of that check, so that
+    an uncalibrated single best is not penalised for its folds' different scales. With
+    ``calibrate`` the combined score is mapped to a log-odds of stable
     by a logistic fit on the same out-of-fold scores (Platt): each training set's selection
     ends on one scale."""
 
@@ -209,7 +213,9 @@ def select(est: Any, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None) ->
     pairs = [(m, how) for m in modes for how in hows if any(mm == m for _, mm in oof)]
     cands = {m: [st for (st, mm) in oof if mm == m] for m in modes}
 
-    def combined(m: str, how: str, rows: np.ndarray | None = None) -> dict[str, Any]:
+    def combined(
+        m: str, how: str, rows: np.ndarray | None = None, calibrate: bool = grid.calibrate
+    ) -> dict[str, Any]:
         return combine(
             range(len(cands[m])),
             [oof[(st, m)] if rows is None else oof[(st, m)][rows] for st in cands[m]],
@@ -217,13 +223,13 @@ def select(est: Any, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None) ->
             how=how,
             max_members=grid.max_members,
             penalty=grid.stack_penalty,
-            calibrate=grid.calibrate,
+            calibrate=calibrate,
         )
 
     def crossvalidated(m: str, how: str) -> float:
         out = np.full(len(y), np.nan)
         for tr, te in folds:
-            c = combined(m, how, tr)
+            c = combined(m, how, tr, calibrate=True)
             out[te] = c["bias"] + sum(
                 w * oof[(cands[m][i], m)][te]
                 for i, w in zip(c["settings"], c["weights"], strict=True)
@@ -231,7 +237,7 @@ def select(est: Any, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None) ->
         return auc_of(out)
 
     honest = {p: crossvalidated(*p) for p in pairs} if len(pairs) > 1 else {}
-    # A NaN (a fold without both classes) never wins.
+    # A NaN (an out-of-fold score that is not finite) never wins.
     mode, how = max(pairs, key=lambda p: np.nan_to_num(honest.get(p, 0.0), nan=-np.inf))
     combos = {m: combined(m, h) for m, h in pairs if h == how}
     combo = combos[mode]
@@ -277,6 +283,8 @@ def select(est: Any, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None) ->
         "calibrated": grid.calibrate,
         "mode": mode,
         "cv_auc": combo["cv_auc"],
+        # In-sample (combined and judged on the same scores), for the chosen way; the figures
+        # that chose the mode and the way are combine_cv_auc.
         "cv_auc_by_mode": {m: c["cv_auc"] for m, c in combos.items()},
         "best_single_cv_auc": combo["best_single"],
         "folds": len(folds),

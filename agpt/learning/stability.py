@@ -37,14 +37,17 @@ Two more optional stages, both computed by the core too (model format version 3)
 :meth:`StabilityEstimator.fit` (``groups=`` the object; within ``select_seconds``): every input
 transform (compression x projection) is screened, the mixture grid (components, ``reg_covar``,
 covariance type) is crossed with the best transforms, and the candidates' out-of-fold scores are
-stacked: a non-negative logistic regression picks at most ``max_members`` of them and their
-weights, and a logistic fit (Platt) maps the sum to a log-odds of stable. The model is then
+combined: stacked (a non-negative logistic regression picks at most ``max_members`` of them and
+their weights) or the single best taken, whichever ranks higher when the combining is itself
+cross-validated (``SelectGrid.combine``), and a logistic fit (Platt) maps the sum to a log-odds
+of stable. The model is then
 
     score(x) = bias + sum_i w_i [log p_stable,i(u_i) - log p_unstable,i(u_i)],  u_i = stage_i(x)
 
 (density mode: without the unstable term) -- an ensemble of Gaussian-mixture likelihood ratios
 over a few input stages, scored by the core in one call (model format version 4). Density
-against ratio (``mode="auto"``) is decided by the combined out-of-fold AUC. ``select_grid``
+against ratio (``mode="auto"``) is decided with the way of combining, on the same
+cross-validated combining. ``select_grid``
 (:class:`SelectGrid`) says why each axis is there; ``selection_`` keeps every candidate's
 cross-validated ROC AUC, the members and their weights, and goes into the model file.
 

@@ -273,18 +273,26 @@ def test_auto_combine_picks_the_cross_validated_best_way_and_mode() -> None:
     assert set(honest) == {"density stack", "density best", "ratio stack", "ratio best"}
     assert all(0.5 < v <= 1.0 for v in honest.values())
     assert f"{sel['mode']} {sel['combine']}" == max(honest, key=honest.get)
-    if sel["combine"] == "best":
-        assert len(est.members_) == 1
-    # One way asked for: the mode is still chosen on the cross-validated combining.
-    stack = StabilityEstimator(
-        mode="auto",
-        select=True,
-        select_folds=3,
-        select_grid=_small_grid(combine="stack"),
-        select_seconds=1e9,
-    ).fit(X, y, groups=groups)
-    assert set(stack.selection_["combine_cv_auc"]) == {"density stack", "ratio stack"}
-    assert stack.selection_["combine"] == "stack"
+    # The model fitted is the one that way gives when it is asked for, and the figures of a
+    # way do not depend on which other ways are tried.
+    forced = {}
+    for how in ("stack", "best"):
+        forced[how] = StabilityEstimator(
+            mode="auto",
+            select=True,
+            select_folds=3,
+            select_grid=_small_grid(combine=how),
+            select_seconds=1e9,
+        ).fit(X, y, groups=groups)
+        fsel = forced[how].selection_
+        assert set(fsel["combine_cv_auc"]) == {f"density {how}", f"ratio {how}"}
+        assert fsel["combine"] == how
+        for key, v in fsel["combine_cv_auc"].items():
+            assert v == pytest.approx(honest[key], abs=1e-12)
+    assert len(forced["best"].members_) == 1
+    chosen = forced[sel["combine"]]
+    assert chosen.selection_["label"] == sel["label"] and chosen.mode_ == est.mode_
+    np.testing.assert_array_equal(chosen.score(X), est.score(X))
     with pytest.raises(ValueError, match=r"select_grid\.combine='mean'"):
         StabilityEstimator(select=True, select_grid=_small_grid(combine="mean")).fit(
             X, y, groups=groups
@@ -476,3 +484,17 @@ def test_a_projected_model_runs_in_the_tick_engine(tmp_path: Path, models_dir: P
         s[:] = row
         engine.tick(s, p, g, out)
         assert_rel_close(out[:2], np.array([ref, ref - est.threshold]), 1e-9)
+
+
+def test_stability_combine_reaches_the_selection() -> None:
+    """agpt-train's stability.combine (with stability.select) is the selection's way."""
+    from agpt.learning.fit import StabilityTrainConfig, fit_stability
+
+    X, y, groups = _data(8, n=200)
+    for combine in ("best", "stack"):
+        cfg = StabilityTrainConfig(select=True, combine=combine, compress="none")
+        assert fit_stability(X, y, groups, cfg).selection_["combine"] == combine
+    with pytest.raises(ValueError, match=r"select_grid\.combine='mean'"):
+        fit_stability(
+            X, y, groups, StabilityTrainConfig(select=True, combine="mean", compress="none")
+        )

@@ -178,21 +178,3 @@ def test_training_contact_rule_matches_the_controllers_defaults() -> None:
 
     g, c = GraspTrainConfig(), ControllerConfig()
     assert (g.contact_counts, g.contact_ticks) == (c.contact_counts, c.contact_ticks)
-
-
-def test_stability_combine_reaches_the_selection() -> None:
-    """stability.combine (with stability.select) is the selection's way of combining."""
-    from agpt.learning.fit import StabilityTrainConfig, fit_stability
-
-    rng = np.random.default_rng(0)
-    x = np.vstack([rng.normal(0, 1, (80, 4)), rng.normal(1.5, 1, (80, 4))])
-    y = np.r_[np.zeros(80), np.ones(80)].astype(np.int64)
-    groups = np.tile(np.arange(8), 20)
-    for combine in ("best", "stack"):
-        cfg = StabilityTrainConfig(select=True, combine=combine, compress="none")
-        est = fit_stability(x, y, groups, cfg)
-        assert est.selection_["combine"] == combine
-    with pytest.raises(ValueError, match=r"select_grid\.combine='mean'"):
-        fit_stability(
-            x, y, groups, StabilityTrainConfig(select=True, combine="mean", compress="none")
-        )
