@@ -69,7 +69,9 @@ class GripLaw:
         self._knee_hold = 0  # ticks the knee watch waits out after a slip
         self._quiet_ticks = 0
         self._may_relax = True  # until the first slip
-        self._adapt_entry_n = 0.0
+        #: The grip the sensors have shown the load needs: the first hold, the load coupling,
+        #: the skin's slips. The estimator alone may raise the grip only adapt_rise_max over it.
+        self._sensed_n = 0.0
         self.trend_n_s = 0.0  # the load's growth as successive slips showed it (N/s)
         self.transient_n = 0.0  # a violent slip's extra grip, fading once the skin is still
         self._last_slip_t_s: float | None = None
@@ -92,6 +94,7 @@ class GripLaw:
         boost = 0.0 if self.probing else c.lift_boost
         f = min(max(force_n * (1.0 + boost), c.grip_min_n), self.cap_n)
         self.level_n = self.floor_n = self.force_n = f
+        self._sensed_n = f
         if self.probing:
             self.floor_n = c.grip_min_n
         self.ratio_n_per_mm = self.ratio_floor_n_per_mm = 0.0
@@ -108,6 +111,7 @@ class GripLaw:
         relaxed = c.relax_floor * self.level_n
         self.floor_n = c.grip_min_n if self.probing else max(relaxed, c.grip_min_n)
         self.ratio_floor_n_per_mm = c.relax_floor * self.ratio_n_per_mm
+        self._sensed_n = self.level_n
 
     def stop_probe(self) -> None:
         """Real-time. The probe ends where it is (ADAPT, or the floor reached): what the grip
@@ -177,7 +181,29 @@ class GripLaw:
         ):
             rate = (slipped - self._last_slip_n) / (t_s - self._last_slip_t_s)
             self.trend_n_s = max(self.trend_n_s, rate * (1.0 + c.slip_boost)) if rate > 0 else 0.0
+        self._sensed_n = max(self._sensed_n, self.level_n)
         self._slip_seen(t_s, slipped)
+
+    def estimator_slip(self, force_n: float, shift_mm: float, t_s: float = 0.0) -> None:
+        """Real-time. A debounced instability the skin did not show: the step of a slip, but
+        never past ``adapt_rise_max`` times the grip the sensors have shown the load needs (the
+        first hold, the load coupling, the skin's slips). An estimator that calls a shaken or
+        firm grasp unstable run after run must not ratchet the grip up entry by entry."""
+        c = self.cfg
+        ceiling = min(self.cap_n, c.adapt_rise_max * max(self._sensed_n, c.grip_min_n))
+        if self.level_n >= ceiling:
+            return
+        # The step shows nothing of the load: the grip/load ratio, the trend and what the
+        # sensors have shown stay as they were (else the load coupling would carry the step
+        # into the bound, and the next entry's bound higher still).
+        kept = (self.force_n, self._sensed_n, self.ratio_n_per_mm, self.ratio_floor_n_per_mm)
+        trend_n_s = self.trend_n_s
+        self.slip(force_n, shift_mm, t_s)
+        before_n, self._sensed_n, self.ratio_n_per_mm, self.ratio_floor_n_per_mm = kept
+        self.trend_n_s = trend_n_s
+        self.level_n = min(self.level_n, ceiling)
+        self.floor_n = min(self.floor_n, ceiling)
+        self.force_n = min(self.force_n, max(before_n, ceiling + self.transient_n))
 
     def _slip_seen(self, t_s: float, slipped_n: float) -> None:
         """Real-time. What every slip leaves behind, the probe's too."""
@@ -203,17 +229,17 @@ class GripLaw:
         self.force_n = max(self.force_n, want)
 
     def enter_adapt(self) -> None:
-        """Real-time. ADAPT begins: its rise is bounded from the level it starts at."""
+        """Real-time. ADAPT begins: the probe ends where it is."""
         self.stop_probe()
-        self._adapt_entry_n = max(self.level_n, self.cfg.grip_min_n)
 
     def tighten(self) -> None:
         """Real-time. ADAPT while still unstable: the level keeps rising (``adapt_gain`` per
         second, relative), the paper's "adapt until stable" on the force channel, up to
-        ``adapt_rise_max`` times the level ADAPT began at (an estimator that calls a
-        firm grasp unstable must not drive the grip to the cap)."""
+        ``adapt_rise_max`` times the grip the sensors have shown the load needs (an estimator
+        that calls a firm grasp unstable must not drive the grip to the cap, nor ratchet it up
+        over successive ADAPTs)."""
         c = self.cfg
-        top = min(self.cap_n, c.adapt_rise_max * self._adapt_entry_n)
+        top = min(self.cap_n, c.adapt_rise_max * max(self._sensed_n, c.grip_min_n))
         if self.level_n < top:
             self.level_n = min(self.level_n * (1.0 + c.adapt_gain * c.period_s), top)
 
@@ -258,8 +284,11 @@ class GripLaw:
         self.level_n = min(self.level_n, self.cap_n)
         if still:
             self.transient_n *= 1.0 - c.period_s / c.transient_tau_s
+        load_n = self.ratio_n_per_mm * shift_mm
+        if load_n > self._sensed_n and self.coupled:
+            self._sensed_n = load_n  # the load coupling: what the skin's drag shows
         want = min(
-            max(self.level_n + self.transient_n, self.ratio_n_per_mm * shift_mm),
+            max(self.level_n + self.transient_n, load_n),
             self.cap_n,
             c.grip_max_n,
         )

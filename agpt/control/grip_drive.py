@@ -95,7 +95,7 @@ class ForceDrive:
             or (new_run and (st is State.LIFT or st is State.ADAPT))
         ) and tick - self._slip_step_tick > cfg.unstable_ticks:
             # A debounced instability the skin's step has not already answered.
-            grip.slip(force_n, i.load_shift_mm, i.t_s)
+            grip.estimator_slip(force_n, i.load_shift_mm, i.t_s)
         if st is State.ADAPT and self.policy_force and cfg.policy_in_adapt:
             grip.follow(force_n + float(core_out[2]))
         if st is State.ADAPT and margin < 0.0:

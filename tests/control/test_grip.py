@@ -272,3 +272,39 @@ def test_without_the_probe_the_shipped_lift_is_unchanged() -> None:
     law = GripLaw(CFG, 20.0)
     law.start(1.0)
     assert not law.probing
+
+
+def test_the_estimator_alone_never_ratchets_the_grip_past_what_the_sensors_showed() -> None:
+    """Instabilities the skin did not show (the estimator's margin alone, entry after entry,
+    as a shake can give) step the grip like a slip, but only up to adapt_rise_max x the grip
+    the sensors have shown the load needs; ADAPT's own rise stops there too. A skin slip
+    raises that bound."""
+    law = GripLaw(FLAT, 20.0)
+    law.start(1.0)
+    law.couple(1.0, 0.1)
+    ceiling = FLAT.adapt_rise_max * 1.0
+    for k in range(20):  # twenty estimator-only instabilities, one every 0.5 s
+        law.estimator_slip(law.force_n, 0.1, t_s=0.5 * k)
+        law.enter_adapt()
+        for _ in range(40):
+            law.tighten()
+            law.update(800.0, law.force_n, 0.1)
+    assert law.level_n <= ceiling + 1e-9 and law.force_n <= ceiling + 1e-9
+    assert law.level_n > 1.0 + FLAT.slip_boost - 1e-9  # the first steps were taken
+    # The same twenty as skin slips ratchet (each slip shows the load needs more).
+    skin = GripLaw(FLAT, 20.0)
+    skin.start(1.0)
+    skin.couple(1.0, 0.1)
+    for k in range(20):
+        skin.slip(skin.force_n, 0.1, t_s=0.5 * k)
+        for _ in range(40):
+            skin.update(800.0, skin.force_n, 0.1)
+    assert skin.level_n > 2.0 * ceiling
+    # After a skin slip the estimator may go adapt_rise_max over the slip's level.
+    law.slip(law.force_n, 0.1, t_s=20.0)
+    stepped = law.level_n
+    for _ in range(5):
+        law.estimator_slip(law.force_n, 0.1, t_s=30.0)
+        for _ in range(40):
+            law.update(800.0, law.force_n, 0.1)
+    assert stepped < law.level_n <= FLAT.adapt_rise_max * stepped + 1e-9
