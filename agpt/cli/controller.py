@@ -225,12 +225,7 @@ def _run_hw(args: argparse.Namespace, cfg: ControllerConfig, engine: object) -> 
         miss_budget_ticks=args.miss_budget_ticks,
         stale_ms=args.stale_ms,
     )
-    driver = EG2Config(
-        attempt_timeout_s=link.attempt_timeout_ms / 1000.0,
-        retries=link.retries,
-        call_budget_s=link.call_budget_ms / 1000.0,
-        connect_budget_s=max(0.5, 5 * link.call_budget_ms / 1000.0),
-    )
+    driver = EG2Config.from_ms(link.attempt_timeout_ms, link.retries, link.call_budget_ms)
     # The profile picks the driver: Modbus RTU (eg2-4c2) or the EG2-4B1's framed protocol.
     gripper = open_gripper(
         args.gripper_port,

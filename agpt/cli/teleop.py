@@ -164,11 +164,8 @@ def _run_hw(p: argparse.ArgumentParser, args: argparse.Namespace) -> dict[str, A
     profile = PROFILES[args.profile]
     if args.max_force_n is not None:
         profile = dataclasses.replace(profile, max_force_n=args.max_force_n)
-    driver = EG2Config(
-        attempt_timeout_s=args.gripper_timeout_ms / 1000.0,
-        retries=args.gripper_retries,
-        call_budget_s=args.gripper_budget_ms / 1000.0,
-        connect_budget_s=max(0.5, 5 * args.gripper_budget_ms / 1000.0),
+    driver = EG2Config.from_ms(
+        args.gripper_timeout_ms, args.gripper_retries, args.gripper_budget_ms
     )
     gripper = open_gripper(
         args.gripper_port, profile, slave_id=args.slave_id, baudrate=args.gripper_baud,

@@ -321,12 +321,7 @@ def make_hw_backend(
         slave_id=slave_id,
         baudrate=gripper_baud,
         profile=profile if profile is not None else EG2_4C2,
-        config=EG2Config(
-            attempt_timeout_s=link.attempt_timeout_ms / 1000.0,
-            retries=link.retries,
-            call_budget_s=link.call_budget_ms / 1000.0,
-            connect_budget_s=max(0.5, 5 * link.call_budget_ms / 1000.0),
-        ),
+        config=EG2Config.from_ms(link.attempt_timeout_ms, link.retries, link.call_budget_ms),
     )
     gripper: Gripper = GripperLink(driver, link, tick_s=1.0 / rate_hz) if link.io_thread else driver
     tactile = SerialTactileSensor(tactile_port, baudrate=tactile_baud)

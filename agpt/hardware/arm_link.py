@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from agpt.hardware.base import ArmPose, Pose
-from agpt.hardware.errors import DeviceDisconnected, DeviceTimeout, HardwareError
+from agpt.hardware.errors import DeviceDisconnected, DeviceTimeout, HardwareError, port_label
 from agpt.hardware.link import StaleState
 
 
@@ -101,10 +101,8 @@ class ArmLink(ArmPose):
 
     @property
     def port_name(self) -> str:
-        if isinstance(self.port, str):
-            return self.port
-        name = getattr(self.port, "port", None)
-        return name if isinstance(name, str) else f"<{type(self.port).__name__}>"
+        """The port as a user named it (the path, or the serial object's own name)."""
+        return port_label(self.port)
 
     # -- lifecycle --
 

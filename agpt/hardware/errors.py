@@ -3,6 +3,14 @@
 from __future__ import annotations
 
 
+def port_label(port: object) -> str:
+    """A port as a user named it, for messages: the path, or a serial object's own name."""
+    if isinstance(port, str):
+        return port
+    name = getattr(port, "port", None)
+    return name if isinstance(name, str) else f"<{type(port).__name__}>"
+
+
 class HardwareError(Exception):
     """Base class of every error a device or its link raises."""
 

@@ -20,6 +20,7 @@ from agpt.hardware.errors import (
     DeviceFault,
     HardwareError,
     ModbusExceptionReply,
+    port_label,
 )
 from agpt.hardware.gripper_port import close_gripper_serial, open_gripper_serial
 from agpt.hardware.profiles import DeviceProfile, FaultInfo
@@ -48,6 +49,17 @@ class EG2Config:
     def __post_init__(self) -> None:
         if self.attempt_timeout_s <= 0 or self.call_budget_s <= 0 or self.retries < 0:
             raise ValueError("EG2Config: timeouts must be positive and retries >= 0")
+
+    @classmethod
+    def from_ms(cls, attempt_timeout_ms: float, retries: int, call_budget_ms: float) -> EG2Config:
+        """The driver timing a link is configured with (milliseconds); connect() gets five call
+        budgets, at least 0.5 s (a device waking up)."""
+        return cls(
+            attempt_timeout_s=attempt_timeout_ms / 1000.0,
+            retries=retries,
+            call_budget_s=call_budget_ms / 1000.0,
+            connect_budget_s=max(0.5, 5 * call_budget_ms / 1000.0),
+        )
 
 
 class Retry(Exception):
@@ -137,10 +149,7 @@ class SerialGripper(Gripper):
     @property
     def port_name(self) -> str:
         """The port as a user named it (the path, or the serial object's own name)."""
-        if isinstance(self.port, str):
-            return self.port
-        name = getattr(self.port, "port", None)
-        return name if isinstance(name, str) else f"<{type(self.port).__name__}>"
+        return port_label(self.port)
 
     def _disconnected(self, exc: BaseException | None) -> DeviceDisconnected:
         """The error for a port that failed at the OS level (``exc``) or was closed (None)."""

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 from agpt.hardware.base import TactileFrame, TactileSensor
-from agpt.hardware.errors import DeviceDisconnected, DeviceTimeout, HardwareError
+from agpt.hardware.errors import DeviceDisconnected, DeviceTimeout, HardwareError, port_label
 from agpt.hardware.tactile_calibration import Calibration
 from agpt.hardware.tactile_frame import (
     DEFAULT_FORMAT,
@@ -238,10 +238,7 @@ class SerialTactileSensor(TactileSensor):
     @property
     def port_name(self) -> str:
         """The port as a user named it (the path, or the serial object's own name)."""
-        if isinstance(self._port_arg, str):
-            return self._port_arg
-        name = getattr(self._port_arg, "port", None)
-        return name if isinstance(name, str) else f"<{type(self._port_arg).__name__}>"
+        return port_label(self._port_arg)
 
     # -- data --
 
