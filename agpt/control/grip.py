@@ -156,16 +156,7 @@ class GripLaw:
             self.transient_n = max(self.transient_n, max(severity - 1.0, 0.0) * c.slip_boost * base)
             self._jump(self.level_n + self.transient_n)
             return
-        slipped = max(force_n, c.grip_min_n)
-        # The step builds on the steady grip: a transient still on from an earlier tug is not
-        # what the load needs.
-        base = max(self.force_n - self.transient_n, slipped)
-        self.level_n = min(base * (1.0 + c.slip_boost), self.cap_n)
-        extra = max(severity - 1.0, 0.0) * c.slip_boost * base
-        self.transient_n = max(self.transient_n, extra)
-        self._jump(self.level_n + self.transient_n)
-        # A slip only ever raises what the load is known to need.
-        self.floor_n = max(self.floor_n, min(slipped * (1.0 + c.slip_boost), self.cap_n))
+        slipped = self._step(force_n, severity, self.cap_n)
         self.ratio_n_per_mm = max(
             self.ratio_n_per_mm, self.level_n / max(shift_mm, c.load_shift_min_mm)
         )
@@ -187,23 +178,34 @@ class GripLaw:
     def estimator_slip(self, force_n: float, shift_mm: float, t_s: float = 0.0) -> None:
         """Real-time. A debounced instability the skin did not show: the step of a slip, but
         never past ``adapt_rise_max`` times the grip the sensors have shown the load needs (the
-        first hold, the load coupling, the skin's slips). An estimator that calls a shaken or
-        firm grasp unstable run after run must not ratchet the grip up entry by entry."""
+        first hold, the load coupling, the skin's slips). The step shows nothing of the load:
+        the grip/load ratio, the trend and what the sensors have shown stay as they were, so
+        an estimator that calls a shaken or firm grasp unstable run after run cannot ratchet
+        the grip up entry by entry. During the lift probe it is the probe's slip."""
         c = self.cfg
+        if self.probing:
+            self.slip(force_n, shift_mm, t_s)
+            return
         ceiling = min(self.cap_n, c.adapt_rise_max * max(self._sensed_n, c.grip_min_n))
         if self.level_n >= ceiling:
             return
-        # The step shows nothing of the load: the grip/load ratio, the trend and what the
-        # sensors have shown stay as they were (else the load coupling would carry the step
-        # into the bound, and the next entry's bound higher still).
-        kept = (self.force_n, self._sensed_n, self.ratio_n_per_mm, self.ratio_floor_n_per_mm)
-        trend_n_s = self.trend_n_s
-        self.slip(force_n, shift_mm, t_s)
-        before_n, self._sensed_n, self.ratio_n_per_mm, self.ratio_floor_n_per_mm = kept
-        self.trend_n_s = trend_n_s
-        self.level_n = min(self.level_n, ceiling)
-        self.floor_n = min(self.floor_n, ceiling)
-        self.force_n = min(self.force_n, max(before_n, ceiling + self.transient_n))
+        self._slip_seen(t_s, self._step(force_n, 1.0, ceiling))
+
+    def _step(self, force_n: float, severity: float, top_n: float) -> float:
+        """Real-time. A slip's step of grip, the level at most ``top_n``; the floor rises to
+        ``slip_boost`` over the force that slipped (at most ``top_n`` too). Returns that force."""
+        c = self.cfg
+        slipped = max(force_n, c.grip_min_n)
+        # The step builds on the steady grip: a transient still on from an earlier tug is not
+        # what the load needs.
+        base = max(self.force_n - self.transient_n, slipped)
+        self.level_n = min(base * (1.0 + c.slip_boost), top_n)
+        extra = max(severity - 1.0, 0.0) * c.slip_boost * base
+        self.transient_n = max(self.transient_n, extra)
+        self._jump(self.level_n + self.transient_n)
+        # A slip only ever raises what the load is known to need.
+        self.floor_n = max(self.floor_n, min(slipped * (1.0 + c.slip_boost), top_n))
+        return slipped
 
     def _slip_seen(self, t_s: float, slipped_n: float) -> None:
         """Real-time. What every slip leaves behind, the probe's too."""
