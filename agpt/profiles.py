@@ -73,12 +73,18 @@ class PadProfile:
     pitch_mm: float = 5.0
     #: Full scale of the board's ADC (12 bits).
     adc_max_counts: int = 4095
+    #: Normal stiffness of the two pads' skins in series, across the grip: how much of the
+    #: fingers' squeeze is the skins' own (a calibration on a unit: squeeze a rigid object and
+    #: take force over opening; docs/controller.md, "Crush").
+    skin_stiffness_n_per_mm: float = 10.0
 
     def __post_init__(self) -> None:
         if self.rows < 1 or self.cols < 1 or self.pads < 1:
             raise ValueError(f"{self.name}: rows, cols and pads must be >= 1")
-        if self.pitch_mm <= 0 or self.adc_max_counts <= 0:
-            raise ValueError(f"{self.name}: pitch_mm and adc_max_counts must be > 0")
+        if self.pitch_mm <= 0 or self.adc_max_counts <= 0 or self.skin_stiffness_n_per_mm <= 0:
+            raise ValueError(
+                f"{self.name}: pitch_mm, adc_max_counts and skin_stiffness_n_per_mm must be > 0"
+            )
 
     @property
     def taxels_per_pad(self) -> int:

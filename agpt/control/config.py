@@ -120,6 +120,12 @@ class ControllerConfig:
     relax_floor: float = _f(0.75, 0.0, 1.0, "... to no less than this x the first hold's force")
     grip_rise_n_s: float = _f(2.0, 0.01, 1000.0, "the grip force rises no faster than this")
     grip_fall_n_s: float = _f(1.0, 0.01, 1000.0, "... and falls no faster than this")
+    # Past the highest force a compliant wall has carried, while the skin is still, the grip
+    # rises slower: the limit-load fit needs points on the way up (a slip's 35 % step at the
+    # full rate was past a paperboard can's limit before the fit had its points). While the
+    # object slides the full rate holds: dropping it is certain, crushing it is not.
+    wall_rise_n_s: float = _f(0.5, 0.01, 1000.0, "... and past what a thin wall has carried, this")
+    wall_min_units: float = _f(6.0, 0.0, 1000.0, "a wall squeezed this much (units) is compliant")
     knee_start_n: float = _f(0.3, 0.0, 100.0, "the force-squeeze curve is taken from this up")
     knee_step_n: float = _f(0.04, 0.001, 10.0, "... a point each time the force rises this much")
     knee_min_points: int = _f(6, 3, 1000, "the limit-load fit needs this many points ...")
@@ -127,10 +133,10 @@ class ControllerConfig:
     knee_min_units: float = _f(6.0, 0.0, 1000.0, "... and this much squeeze (opening units)")
     knee_min_t: float = _f(4.0, 0.0, 100.0, "... its bend this many standard errors out")
     knee_reach: float = _f(1.6, 1.0, 100.0, "... and its vertex within this x the force")
-    # The fit runs high on a force rising in the pour (part of it: the skins' compliance in
-    # series straightens the curve); at 0.9 of it the milk bottle and the mouthwash were crushed
-    # in some pours, at 0.87 no pour run crushes (docs/report/report.md).
-    knee_margin: float = _f(0.87, 0.1, 1.0, "the force stays below this x the fitted limit load")
+    # With the points from the force channel only and the skins' squeeze taken off, the fit
+    # lands within a few % of the limit load from about 85 % of it (docs/controller.md,
+    # "Crush"); before, it ran 25-35 % high and the margin was 0.87.
+    knee_margin: float = _f(0.95, 0.1, 1.0, "the force stays below this x the fitted limit load")
     press_lead_units: float = _f(15.0, 1.0, 1000.0, "force mode: opening target this far inside")
     open_tolerance_units: float = _f(
         20.0, 0.0, 1000.0, "release: open within this of the pre-grasp opening = let go"

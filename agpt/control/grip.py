@@ -34,14 +34,25 @@ import math
 
 from agpt.control.config import ControllerConfig
 from agpt.hardware.base import UNITS_MAX
+from agpt.profiles import EG2_SIM, PAD_4X4, PadProfile
 
 
 class GripLaw:
     """Force set-point for HOLD and ADAPT; the loop calls :meth:`update` every tick."""
 
-    def __init__(self, cfg: ControllerConfig, max_force_n: float) -> None:
+    def __init__(
+        self,
+        cfg: ControllerConfig,
+        max_force_n: float,
+        stroke_mm: float = EG2_SIM.stroke_mm,
+        pad: PadProfile = PAD_4X4,
+    ) -> None:
+        """``max_force_n`` and ``stroke_mm``: the gripper's; ``pad``: the skins' stiffness."""
         self.cfg = cfg
         self.max_force_n = float(max_force_n)
+        # The skins' own squeeze per newton, in opening units: what of the fingers' travel is
+        # not the wall's (a device fact, like the stroke).
+        self.skin_units_per_n = UNITS_MAX / (stroke_mm * pad.skin_stiffness_n_per_mm)
         self.reset()
 
     def reset(self) -> None:
@@ -50,20 +61,16 @@ class GripLaw:
         self.level_n = 0.0  # the hold level: eased down when quiet, stepped up by a slip
         self.floor_n = 0.0  # the level never eases below this
         self.ratio_n_per_mm = 0.0  # grip force per mm of load shift
+        self._steady_load_n = 0.0  # the load coupling's force while the skin was still
         self.ratio_floor_n_per_mm = 0.0  # ... eased no lower than this
         self.coupled = False  # the first hold has fixed the ratio
         self.cap_n = self.max_force_n  # the knee, once found
         self.knee_found = False
         self.slips = 0
-        self._anchor_opening = -1.0  # the opening at the first point (x = 0)
-        self._last_point_n = 0.0  # the force of the last point taken
-        # Least-squares sums for F = c0 + c1 x + c2 x^2 over the points (x = squeeze, units).
-        self._sx = [0.0, 0.0, 0.0, 0.0, 0.0]  # sum x^0..x^4
-        self._sxf = [0.0, 0.0, 0.0]  # sum x^0..x^2 times F
-        self._sff = 0.0  # sum F^2
-        self._n_points = 0
-        self._f_min_n = 0.0
-        self._x_max = 0.0
+        self._sx = [0.0, 0.0, 0.0, 0.0, 0.0]
+        self._sxf = [0.0, 0.0, 0.0]
+        self._restart_fit()
+        self._x_max = 0.0  # the most squeeze seen past the first point, over the whole grasp
         self.limit_n = float("inf")  # the estimated limit load (the fit's vertex)
         self._proven_n = 0.0  # the highest force the wall has carried so far
         self._knee_hold = 0  # ticks the knee watch waits out after a slip
@@ -80,6 +87,20 @@ class GripLaw:
         self.probing = False  # the lift's probe for the least force is on
         self.probe_slip_n = 0.0  # the force the probe's slip came at (0: none yet)
 
+    def _restart_fit(self) -> None:
+        """Real-time. Forget the limit-load fit's points (not the cap they gave)."""
+        self._anchor_opening = -1.0  # the opening at the first point (x = 0)
+        self._last_point_n = 0.0  # the force of the last point taken
+        # Least-squares sums for F = c0 + c1 x + c2 x^2 over the points (x = squeeze, units).
+        for k in range(5):
+            self._sx[k] = 0.0  # sum x^0..x^4
+        for k in range(3):
+            self._sxf[k] = 0.0  # sum x^0..x^2 times F
+        self._sff = 0.0  # sum F^2
+        self._n_points = 0
+        self._f_min_n = 0.0
+        self._fit_x_max = 0.0  # the squeeze the fit's points span
+
     def start(self, force_n: float) -> None:
         """Real-time. The lift. With ``lift_probe_rate`` > 0 the grip starts from the force the
         initial grasp reached and eases (that fraction per second) while the load comes onto
@@ -90,6 +111,11 @@ class GripLaw:
         ``lift_boost``. No load coupling yet."""
         c = self.cfg
         self.active = True
+        # The fit starts again on the force channel: in the initial grasp the fingers close
+        # under position control and the force lags the squeeze, so those points bend the
+        # curve less than the wall does and the vertex lands 25-35 % above the limit load
+        # (docs/controller.md, "Crush"). The cap they gave stays until new points refine it.
+        self._restart_fit()
         self.probing = c.lift_probe_rate > 0.0
         boost = 0.0 if self.probing else c.lift_boost
         f = min(max(force_n * (1.0 + boost), c.grip_min_n), self.cap_n)
@@ -226,7 +252,7 @@ class GripLaw:
         grip gets there (a 35 % step on a paperboard can is past its limit load)."""
         c = self.cfg
         want = min(want_n, self.cap_n, c.grip_max_n)
-        if self._x_max >= c.knee_min_units:
+        if self._x_max >= c.wall_min_units:
             want = min(want, max(self.force_n, self._proven_n))
         self.force_n = max(self.force_n, want)
 
@@ -287,6 +313,14 @@ class GripLaw:
         if still:
             self.transient_n *= 1.0 - c.period_s / c.transient_tau_s
         load_n = self.ratio_n_per_mm * shift_mm
+        if (still and self._knee_hold == 0) or self._x_max < c.wall_min_units:
+            self._steady_load_n = load_n
+        else:
+            # On a wall that gives, while the object slides and for slip_blank_s after, the
+            # pads' centroids move with it: that shift is no load, and followed at the rate
+            # limit it had pressed a paperboard can to 90 % of its limit load. (On a rigid
+            # object following it costs only grip, and in a tug part of it is the tug.)
+            load_n = min(load_n, self._steady_load_n)
         if load_n > self._sensed_n and self.coupled:
             self._sensed_n = load_n  # the load coupling: what the skin's drag shows
         want = min(
@@ -297,6 +331,8 @@ class GripLaw:
         # Rate-limited: a slipping object throws the centroid about, and a wall's knee can only
         # be seen on a force that rises no faster than the compliance can be measured.
         up, down = c.grip_rise_n_s * c.period_s, c.grip_fall_n_s * c.period_s
+        if still and self._x_max >= c.wall_min_units and self.force_n >= self._proven_n:
+            up = min(up, c.wall_rise_n_s * c.period_s)
         if want > self.force_n:
             self.force_n = min(want, self.force_n + up)
         else:
@@ -327,7 +363,9 @@ class GripLaw:
         present force; the force is then capped at ``knee_margin`` of the vertex, refined with
         every point. A rigid object's curve stays straight: no cap."""
         c = self.cfg
-        self._proven_n = max(self._proven_n, force_n)
+        # Carried at the law's own asking: neither a slip's jolt (the pads chatter while the
+        # object slides) nor the touch's overshoot in the initial grasp counts.
+        self._proven_n = max(self._proven_n, min(force_n, self.force_n))
         if self._knee_hold > 0:
             self._knee_hold -= 1
             return
@@ -339,7 +377,10 @@ class GripLaw:
         elif force_n < self._last_point_n + c.knee_step_n:
             return
         self._last_point_n = force_n
-        x = self._anchor_opening - opening
+        # The wall's squeeze: the fingers' travel less the skins' (in series, linear). On a
+        # rigid object nothing is left; on a thin wall the skins straighten the curve
+        # (the fit's vertex 4-7 % high without this).
+        x = self._anchor_opening - opening - (force_n - self._f_min_n) * self.skin_units_per_n
         if x < 0.0:
             return  # the fingers opened: no new squeeze
         sx, sxf = self._sx, self._sxf
@@ -352,10 +393,11 @@ class GripLaw:
         self._sff += force_n * force_n
         self._n_points += 1
         self._x_max = max(self._x_max, x)
+        self._fit_x_max = max(self._fit_x_max, x)
         if (
             self._n_points < c.knee_min_points
             or force_n - self._f_min_n < c.knee_min_span_n
-            or self._x_max < c.knee_min_units
+            or self._fit_x_max < c.knee_min_units
         ):
             return  # too few points, or too little squeeze to see a bend in whole units
         # Normal equations (3x3, symmetric) by Cramer's rule.

@@ -38,6 +38,7 @@ class LoadCue:
         self.centroid_mm = 0.0  # filtered mean centroid of both pads (valid once in contact)
         self.valid = False
         self.ref_mm = 0.0  # its place before the lift (tracked in INITIAL_GRASP)
+        self._raw_mm = 0.0  # this tick's centroid, unfiltered
 
     def update(self, i: TickInputs, state: State, p0: float, p1: float, arm_moving: bool) -> None:
         """Real-time. Filter the centroid of this tick's pad pressures (``p0``, ``p1``: their
@@ -48,6 +49,7 @@ class LoadCue:
             c0 = float(np.dot(self._pad0, self._row_mm)) / p0
             c1 = float(np.dot(self._pad1, self._row_mm)) / p1
             c = 0.5 * (c0 + c1)
+            self._raw_mm = c
             if self.valid:
                 self.centroid_mm += self._alpha * (c - self.centroid_mm)
             else:
@@ -69,5 +71,9 @@ class LoadCue:
 
     def reanchor(self, shift_mm: float) -> None:
         """Real-time. The object slid in the fingers: the pads' centroids sit somewhere else on
-        it now, and their offset is no load. The shift carries on from ``shift_mm``."""
+        it now, and their offset is no load. The shift carries on from ``shift_mm``. The filter
+        restarts from this tick's centroid: re-anchored on the filtered one, the filter's lag
+        behind the new place grew into the shift over the next second, a phantom load the grip
+        followed (a paperboard can was pressed past its limit load in the 8 Hz vibration)."""
+        self.centroid_mm = self._raw_mm
         self.ref_mm = self.centroid_mm - shift_mm

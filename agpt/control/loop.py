@@ -83,7 +83,7 @@ class Controller:
         # way (ControllerConfig.contact_speed) and its crush limit is sensed (GripLaw's knee).
         self._gentle_touch = object_width_mm is not None
         max_force_n = getattr(gripper, "max_force_n", EG2_SIM.max_force_n)
-        self.grip = GripLaw(self.cfg, float(max_force_n))
+        self.grip = GripLaw(self.cfg, float(max_force_n), float(gripper.stroke_mm))
         # Without adaptation the hold keeps the initial grasp's opening (the paper's "without").
         self._force_mode = self.cfg.grip_mode == "force" and self.cfg.adapt
         self.slip = SkinSlip(self.cfg, N_TAXELS)  # the skin's slip statistic (force mode)

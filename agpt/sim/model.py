@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from agpt.profiles import PadProfile
+from agpt.profiles import PAD_4X4, PadProfile
 from agpt.sim.catalog import ObjectSpec
 
 
@@ -41,7 +41,7 @@ class PhysicsConfig:
     solver_tolerance: float = 1e-7
     contact_timeconst_s: float = 0.005  # >= 2 timesteps (MuJoCo clamps below)
     weld_timeconst_s: float = 0.01
-    skin_stiffness_n_per_mm: float = 10.0  # both pad skins in series, across the grip
+    skin_stiffness_n_per_mm: float = PAD_4X4.skin_stiffness_n_per_mm  # both skins, across
     pad_mass_kg: float = 0.04
     carriage_mass_kg: float = 0.05
     base_mass_kg: float = 0.45

@@ -193,6 +193,7 @@ def test_a_jump_on_a_compliant_wall_stops_at_the_force_it_has_carried() -> None:
     force = 0.3
     while force < 0.8:
         force += 0.01
+        law.force_n = force  # the law asked for it (a force it did not ask for proves nothing)
         law.update(_wall_opening(force, 1.15, 1.5), force, 0.0)
     law.update(_wall_opening(0.7, 1.15, 1.5), 0.7, 0.0)  # eased back to 0.7 N
     law.force_n = 0.7
@@ -308,3 +309,79 @@ def test_the_estimator_alone_never_ratchets_the_grip_past_what_the_sensors_showe
         for _ in range(40):
             law.update(800.0, law.force_n, 0.1)
     assert stepped < law.level_n <= FLAT.adapt_rise_max * stepped + 1e-9
+
+
+def test_the_skins_squeeze_is_no_wall_squeeze() -> None:
+    """Glass behind the pads' skins (10 N/mm across): the fingers travel, the wall does not.
+    With the skins' squeeze taken off, no compliance is seen and a slip's step goes at once."""
+    law = GripLaw(FLAT, 20.0)
+    law.start(0.3)
+    law.couple(0.3, 0.05)
+    force = 0.3
+    for _ in range(60):
+        force += 0.05
+        law.force_n = force
+        law.update(float(round(800.0 - force / 10.0 * 1000.0 / 70.0)), force, 0.0)
+    assert law._x_max < FLAT.wall_min_units
+    law.force_n = 1.0
+    law.slip(1.0, 0.05)
+    assert law.force_n == pytest.approx(1.0 * (1.0 + FLAT.slip_boost))
+
+
+def test_the_fit_starts_again_on_the_force_channel() -> None:
+    """The initial grasp's points (position control: the force lags the squeeze, so the curve
+    looks straighter than the wall is) are dropped at the lift; the fit on the force channel's
+    points alone finds the limit load."""
+    limit_n, k0 = 2.4, 2.0
+    law = GripLaw(FLAT, 20.0)
+    force = 0.3
+    while force < 0.8:  # the touch: the opening lags 3 units behind the wall's
+        force += 0.02
+        law.update(_wall_opening(force, limit_n, k0) + 3.0 * force, force, 0.0)
+    assert law._n_points > 0
+    law.start(force)
+    assert law._n_points == 0  # the fit starts again ...
+    law.couple(force, 0.05)
+    while force < limit_n and law.cap_n > force:
+        force += 0.01
+        law.force_n = force
+        law.update(_wall_opening(force, limit_n, k0), round(force / 0.02) * 0.02, 0.0)
+    assert law.knee_found  # ... and finds the limit from its own points
+    assert 0.85 * limit_n < force < limit_n
+    assert law.limit_n == pytest.approx(limit_n, rel=0.05)
+
+
+def test_past_what_a_thin_wall_carried_the_grip_rises_slowly_unless_it_slides() -> None:
+    law = GripLaw(FLAT, 20.0)
+    law.start(0.3)
+    law.couple(0.3, 0.05)
+    force = 0.3
+    while force < 0.8:  # the wall has shown its give and carried 0.8 N
+        force += 0.01
+        law.force_n = force
+        law.update(_wall_opening(force, 1.15, 1.5), force, 0.0)
+    law.level_n = 1.0  # asked for more than the wall has carried
+    opening = _wall_opening(0.81, 1.15, 1.5)
+    law.force_n = 0.81  # at the edge of what it carried
+    still = law.update(opening, 0.81, 0.0) - 0.81
+    assert still == pytest.approx(FLAT.wall_rise_n_s * FLAT.period_s)
+    law.force_n = 0.81
+    sliding = law.update(opening, 0.81, 0.0, still=False) - 0.81
+    assert sliding == pytest.approx(FLAT.grip_rise_n_s * FLAT.period_s)
+
+
+def test_on_a_thin_wall_a_sliding_centroid_is_no_load() -> None:
+    """While the object slides (and for slip_blank_s after), the pads' centroids are thrown
+    about: on a wall that gives, the load coupling holds what it saw while the skin was still;
+    on a rigid object it follows (part of a tug's shift is the tug)."""
+    for compliant in (True, False):
+        law = GripLaw(FLAT, 20.0)
+        law.start(0.5)
+        law.couple(0.5, 0.1)  # 5 N/mm
+        law._x_max = 10.0 if compliant else 0.0
+        law.update(800.0, 0.5, 0.1)
+        law.update(800.0, 0.5, 0.4, still=False)  # the centroid jumps with the slide
+        if compliant:
+            assert law._sensed_n == pytest.approx(0.5)
+        else:
+            assert law._sensed_n == pytest.approx(2.0)
