@@ -1,0 +1,78 @@
+#!/usr/bin/env python3
+"""The pads' contact while a held object slides (docs/simulator.md, "Known limits").
+
+Holds a test object at a constant force limit, lifts it, pulls it down past what friction
+carries (a ramp to ``--pull-n``) and reports, from the first 0.1 mm of slip until the drop
+(or ``--until-s``): the frames in which neither pad touches the object, and the pads' normal
+force against the force limit. A real force-limited finger pressing a sliding object keeps its
+normal force; the simulated contact chatters::
+
+    python tools/sliding_contact.py                  # perfume, 1.2 N, a 2 N pull
+    python tools/sliding_contact.py --object ink --force 100 --pull-n 5
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from agpt.profiles import EG2_SIM
+from agpt.sim.catalog import resolve_objects
+from agpt.sim.disturbances import Push
+from agpt.sim.world import SimWorld
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--object", default="perfume", help="a test object")
+    ap.add_argument("--force", type=int, default=60, help="force limit, device units")
+    ap.add_argument("--pull-n", type=float, default=2.0, help="downward pull at the ramp's top")
+    ap.add_argument("--until-s", type=float, default=2.2)
+    ap.add_argument("--seed", type=int, default=3)
+    args = ap.parse_args()
+    obj = resolve_objects("test")[args.object]
+    pull = Push(
+        kind="pull",
+        start_s=1.4,
+        duration_s=1.0,
+        force_n=args.pull_n,
+        profile="ramp",
+        rise_s=0.5,
+        direction=(0.0, 0.0, -1.0),
+    )
+    w = SimWorld(obj, seed=args.seed, disturbances=[pull])
+    w.connect()
+    w.gripper.command(0, 1000, args.force)
+    w.step_until(0.6)
+    w.arm.move_to(w.grasp_pose((0.0, 0.0, 40.0)), 0.1)
+    w.step_until(1.3)
+    normal: list[float] = []
+    lost = 0
+    t_slip = None
+    tr = w.truth()
+    while w.t_s < args.until_s and not tr.dropped:
+        w.tick()
+        tr = w.truth()
+        if t_slip is None and tr.slip_mm > 0.1:
+            t_slip = w.t_s
+        if t_slip is not None:
+            n0, n1 = tr.normal_force_n
+            normal.append(0.5 * (n0 + n1))
+            lost += int(not any(tr.pad_contact))
+    limit_n = EG2_SIM.force_to_n(args.force)
+    print(f"{args.object}: force limit {limit_n:.2f} N, pull to {args.pull_n:.1f} N")
+    if t_slip is None:
+        print("  no slip (raise --pull-n)")
+        return 0
+    a = np.asarray(normal)
+    end = f"dropped at {tr.drop_t_s:.3f} s" if tr.dropped else f"held to {w.t_s:.2f} s"
+    print(f"  slides from {t_slip:.3f} s, {end}, {tr.slip_mm:.1f} mm")
+    print(f"  frames sliding {a.size}, with neither pad in contact {lost}")
+    print(f"  pad normal force while sliding: mean {a.mean():.2f} N, sd {a.std():.2f} N, ", end="")
+    print(f"max {a.max():.2f} N (limit {limit_n:.2f} N)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
