@@ -125,7 +125,6 @@ class ControllerConfig:
     # full rate was past a paperboard can's limit before the fit had its points). While the
     # object slides the full rate holds: dropping it is certain, crushing it is not.
     wall_rise_n_s: float = _f(0.5, 0.01, 1000.0, "... and past what a thin wall has carried, this")
-    wall_min_units: float = _f(6.0, 0.0, 1000.0, "a wall squeezed this much (units) is compliant")
     knee_start_n: float = _f(0.3, 0.0, 100.0, "the force-squeeze curve is taken from this up")
     knee_step_n: float = _f(0.04, 0.001, 10.0, "... a point each time the force rises this much")
     knee_min_points: int = _f(6, 3, 1000, "the limit-load fit needs this many points ...")

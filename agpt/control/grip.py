@@ -53,6 +53,9 @@ class GripLaw:
         # The skins' own squeeze per newton, in opening units: what of the fingers' travel is
         # not the wall's (a device fact, like the stroke).
         self.skin_units_per_n = UNITS_MAX / (stroke_mm * pad.skin_stiffness_n_per_mm)
+        # Least-squares sums of the limit-load fit (zeroed by _restart_fit, made once).
+        self._sx = [0.0, 0.0, 0.0, 0.0, 0.0]
+        self._sxf = [0.0, 0.0, 0.0]
         self.reset()
 
     def reset(self) -> None:
@@ -67,8 +70,6 @@ class GripLaw:
         self.cap_n = self.max_force_n  # the knee, once found
         self.knee_found = False
         self.slips = 0
-        self._sx = [0.0, 0.0, 0.0, 0.0, 0.0]
-        self._sxf = [0.0, 0.0, 0.0]
         self._restart_fit()
         self._x_max = 0.0  # the most squeeze seen past the first point, over the whole grasp
         self.limit_n = float("inf")  # the estimated limit load (the fit's vertex)
@@ -245,6 +246,11 @@ class GripLaw:
         # and slipping would take turns until the object goes).
         self._may_relax = False
 
+    def _wall_gives(self) -> bool:
+        """Real-time. The wall has shown ``knee_min_units`` of its own squeeze: a thin wall,
+        whose limit load the fit must see before the grip gets there."""
+        return self._x_max >= self.cfg.knee_min_units
+
     def _jump(self, want_n: float) -> None:
         """Real-time. Raise the set-point at once towards ``want_n``. On a wall whose squeeze
         shows (a compliant object), only up to the highest force it has already carried: the
@@ -252,7 +258,7 @@ class GripLaw:
         grip gets there (a 35 % step on a paperboard can is past its limit load)."""
         c = self.cfg
         want = min(want_n, self.cap_n, c.grip_max_n)
-        if self._x_max >= c.wall_min_units:
+        if self._wall_gives():
             want = min(want, max(self.force_n, self._proven_n))
         self.force_n = max(self.force_n, want)
 
@@ -313,7 +319,7 @@ class GripLaw:
         if still:
             self.transient_n *= 1.0 - c.period_s / c.transient_tau_s
         load_n = self.ratio_n_per_mm * shift_mm
-        if (still and self._knee_hold == 0) or self._x_max < c.wall_min_units:
+        if (still and self._knee_hold == 0) or not self._wall_gives():
             self._steady_load_n = load_n
         else:
             # On a wall that gives, while the object slides and for slip_blank_s after, the
@@ -331,7 +337,7 @@ class GripLaw:
         # Rate-limited: a slipping object throws the centroid about, and a wall's knee can only
         # be seen on a force that rises no faster than the compliance can be measured.
         up, down = c.grip_rise_n_s * c.period_s, c.grip_fall_n_s * c.period_s
-        if still and self._x_max >= c.wall_min_units and self.force_n >= self._proven_n:
+        if still and self._wall_gives() and self.force_n >= self._proven_n:
             up = min(up, c.wall_rise_n_s * c.period_s)
         if want > self.force_n:
             self.force_n = min(want, self.force_n + up)

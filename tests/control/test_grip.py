@@ -318,11 +318,11 @@ def test_the_skins_squeeze_is_no_wall_squeeze() -> None:
     law.start(0.3)
     law.couple(0.3, 0.05)
     force = 0.3
-    for _ in range(60):
+    for _ in range(150):  # to 7.8 N: 0.75 mm, 11 units of the fingers' travel, all the skins'
         force += 0.05
         law.force_n = force
         law.update(float(round(800.0 - force / 10.0 * 1000.0 / 70.0)), force, 0.0)
-    assert law._x_max < FLAT.wall_min_units
+    assert law._x_max < 1.5  # nothing of it is the wall's (but the whole-unit reading)
     law.force_n = 1.0
     law.slip(1.0, 0.05)
     assert law.force_n == pytest.approx(1.0 * (1.0 + FLAT.slip_boost))
