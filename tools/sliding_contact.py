@@ -9,18 +9,35 @@ normal force; the simulated contact chatters::
 
     python tools/sliding_contact.py                  # perfume, 1.2 N, a 2 N pull
     python tools/sliding_contact.py --object ink --force 100 --pull-n 5
+    python tools/sliding_contact.py --physics servo_kv_n_s_per_m=200   # a PhysicsConfig field
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 import numpy as np
 
 from agpt.profiles import EG2_SIM
 from agpt.sim.catalog import resolve_objects
 from agpt.sim.disturbances import Push
+from agpt.sim.model import PhysicsConfig
 from agpt.sim.world import SimWorld
+
+
+def physics(pairs: list[str]) -> PhysicsConfig:
+    """A PhysicsConfig with ``NAME=VALUE`` fields changed (each converted to the field's type)."""
+    base = PhysicsConfig()
+    changes: dict[str, object] = {}
+    for pair in pairs:
+        name, sep, value = pair.partition("=")
+        if not sep or not hasattr(base, name):
+            raise SystemExit(
+                f"--physics {pair!r}: expected NAME=VALUE with NAME a PhysicsConfig field"
+            )
+        changes[name] = type(getattr(base, name))(value)
+    return dataclasses.replace(base, **changes)
 
 
 def main() -> int:
@@ -30,6 +47,9 @@ def main() -> int:
     ap.add_argument("--pull-n", type=float, default=2.0, help="downward pull at the ramp's top")
     ap.add_argument("--until-s", type=float, default=2.2)
     ap.add_argument("--seed", type=int, default=3)
+    ap.add_argument(
+        "--physics", action="append", default=[], metavar="NAME=VALUE", help="repeatable"
+    )
     args = ap.parse_args()
     obj = resolve_objects("test")[args.object]
     pull = Push(
@@ -41,7 +61,7 @@ def main() -> int:
         rise_s=0.5,
         direction=(0.0, 0.0, -1.0),
     )
-    w = SimWorld(obj, seed=args.seed, disturbances=[pull])
+    w = SimWorld(obj, seed=args.seed, disturbances=[pull], physics=physics(args.physics))
     w.connect()
     w.gripper.command(0, 1000, args.force)
     w.step_until(0.6)
