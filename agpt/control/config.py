@@ -122,7 +122,7 @@ class ControllerConfig:
     grip_fall_n_s: float = _f(1.0, 0.01, 1000.0, "... and falls no faster than this")
     # Past the highest force a compliant wall has carried, while the skin is still, the grip
     # rises slower: the limit-load fit needs points on the way up (a slip's 35 % step at the
-    # full rate was past a paperboard can's limit before the fit had its points). While the
+    # full rate can pass a paperboard can's limit before the fit has its points). While the
     # object slides the full rate holds: dropping it is certain, crushing it is not.
     wall_rise_n_s: float = _f(0.5, 0.01, 1000.0, "... and past what a thin wall has carried, this")
     knee_start_n: float = _f(0.3, 0.0, 100.0, "the force-squeeze curve is taken from this up")
@@ -133,8 +133,9 @@ class ControllerConfig:
     knee_min_t: float = _f(4.0, 0.0, 100.0, "... its bend this many standard errors out")
     knee_reach: float = _f(1.6, 1.0, 100.0, "... and its vertex within this x the force")
     # With the points from the force channel only and the skins' squeeze taken off, the fit
-    # lands within a few % of the limit load from about 85 % of it (docs/controller.md,
-    # "Crush"); before, it ran 25-35 % high and the margin was 0.87.
+    # reads 1.01-1.09x the limit load once the grip passes 90 % of it on the mouthwash and
+    # milk bottle pours (python tools/knee_fit_check.py); with the initial grasp's points in,
+    # it ran high enough that the margin had to be 0.87.
     knee_margin: float = _f(0.95, 0.1, 1.0, "the force stays below this x the fitted limit load")
     press_lead_units: float = _f(15.0, 1.0, 1000.0, "force mode: opening target this far inside")
     open_tolerance_units: float = _f(

@@ -114,7 +114,7 @@ class GripLaw:
         self.active = True
         # The fit starts again on the force channel: in the initial grasp the fingers close
         # under position control and the force lags the squeeze, so those points bend the
-        # curve less than the wall does and the vertex lands 25-35 % above the limit load
+        # curve less than the wall does and the vertex lands well above the limit load
         # (docs/controller.md, "Crush"). The cap they gave stays until new points refine it.
         self._restart_fit()
         self.probing = c.lift_probe_rate > 0.0
@@ -324,7 +324,7 @@ class GripLaw:
         else:
             # On a wall that gives, while the object slides and for slip_blank_s after, the
             # pads' centroids move with it: that shift is no load, and followed at the rate
-            # limit it had pressed a paperboard can to 90 % of its limit load. (On a rigid
+            # limit it had pressed a paperboard can close to its limit load. (On a rigid
             # object following it costs only grip, and in a tug part of it is the tug.)
             load_n = min(load_n, self._steady_load_n)
         if load_n > self._sensed_n and self.coupled:
@@ -385,7 +385,7 @@ class GripLaw:
         self._last_point_n = force_n
         # The wall's squeeze: the fingers' travel less the skins' (in series, linear). On a
         # rigid object nothing is left; on a thin wall the skins straighten the curve
-        # (the fit's vertex 4-7 % high without this).
+        # (the fit's vertex high without this).
         x = self._anchor_opening - opening - (force_n - self._f_min_n) * self.skin_units_per_n
         if x < 0.0:
             return  # the fingers opened: no new squeeze

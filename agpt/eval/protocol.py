@@ -27,10 +27,10 @@ False), so its reaction time is a reaction, not an anticipation.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -43,6 +43,9 @@ from agpt.eval.spec import LOST_TICKS, RunSpec, Series
 from agpt.profiles import EG2_SIM
 from agpt.sim.catalog import ObjectSpec
 from agpt.sim.disturbances import Pour
+
+if TYPE_CHECKING:
+    from agpt.control.loop import Controller
 
 F64 = npt.NDArray[np.float64]
 BOOL = npt.NDArray[np.bool_]
@@ -146,7 +149,10 @@ def _engine_for(spec: RunSpec) -> Any:
     return load_engine(root / sub if sub else root)
 
 
-def _run_controller(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
+def _run_controller(
+    spec: RunSpec, on_tick: Sequence[Callable[[Controller], None]] = ()
+) -> tuple[Series, dict[str, Any]]:
+    """One run; ``on_tick``: more of the controller's tick hooks (a tool's probes)."""
     from agpt.control.backend import SimBackend
     from agpt.control.loop import Controller
     from agpt.eval.slip_servo import SlipServoController
@@ -187,6 +193,7 @@ def _run_controller(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
             on_table[k] = world.truth().on_table
 
     ctrl.on_tick.append(record_table)
+    ctrl.on_tick.extend(on_tick)
     summary = ctrl.run(spec.max_duration_s, stop=_stopper(spec, on_table))
     c = ctrl.log.columns()
     state = c["fsm.state"]
