@@ -10,6 +10,13 @@ normal force; the simulated contact chatters::
     python tools/sliding_contact.py                  # perfume, 1.2 N, a 2 N pull
     python tools/sliding_contact.py --object ink --force 100 --pull-n 5
     python tools/sliding_contact.py --physics servo_kv_n_s_per_m=200   # a PhysicsConfig field
+    python tools/sliding_contact.py --trace 30       # then every physics step of the slide
+
+``--trace N`` prints the first N physics steps from the slip's start: the contacts MuJoCo
+found, the deepest and shallowest penetration among them, the pads' spring deflection and
+speed, and the object's height. It shows the mechanism: under a steady pad push the
+penetration shrinks while the object slides, the contacts vanish, the pad springs in, and the
+cycle repeats about every 5 steps.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 
+import mujoco
 import numpy as np
 
 from agpt.profiles import EG2_SIM
@@ -40,6 +48,25 @@ def physics(pairs: list[str]) -> PhysicsConfig:
     return dataclasses.replace(base, **changes)
 
 
+def trace(w: SimWorld, steps: int) -> None:
+    """Every physics step: contacts, penetration (mm, negative = overlap), pad springs."""
+    m, d = w.model, w.data
+    pads = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"pad{i}") for i in range(2)]
+    qadr = [int(m.jnt_qposadr[j]) for j in pads]
+    vadr = [int(m.jnt_dofadr[j]) for j in pads]
+    body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object")
+    print("t_s      contacts  deepest  shallowest  pad0 mm  pad1 mm  pad0 mm/s  object z mm")
+    for _ in range(steps):
+        w.step_until(w.t_s + w.dt_s)
+        dist = d.contact.dist[: d.ncon] * 1000.0
+        deep, shallow = (f"{dist.min():7.4f}", f"{dist.max():7.4f}") if d.ncon else ("      -",) * 2
+        print(
+            f"{w.t_s:.4f}  {d.ncon:8d}  {deep}  {shallow:>10s}  {d.qpos[qadr[0]] * 1000:7.3f}"
+            f"  {d.qpos[qadr[1]] * 1000:7.3f}  {d.qvel[vadr[0]] * 1000:9.1f}"
+            f"  {d.xpos[body][2] * 1000:11.2f}"
+        )
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--object", default="perfume", help="a test object")
@@ -50,6 +77,7 @@ def main() -> int:
     ap.add_argument(
         "--physics", action="append", default=[], metavar="NAME=VALUE", help="repeatable"
     )
+    ap.add_argument("--trace", type=int, default=0, metavar="N", help="N physics steps, printed")
     args = ap.parse_args()
     obj = resolve_objects("test")[args.object]
     pull = Push(
@@ -76,6 +104,9 @@ def main() -> int:
         tr = w.truth()
         if t_slip is None and tr.slip_mm > 0.1:
             t_slip = w.t_s
+            if args.trace:
+                trace(w, args.trace)
+                return 0
         if t_slip is not None:
             n0, n1 = tr.normal_force_n
             normal.append(0.5 * (n0 + n1))

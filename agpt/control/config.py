@@ -138,6 +138,9 @@ class ControllerConfig:
     # it ran high enough that the margin had to be 0.87.
     knee_margin: float = _f(0.95, 0.1, 1.0, "the force stays below this x the fitted limit load")
     press_lead_units: float = _f(15.0, 1.0, 1000.0, "force mode: opening target this far inside")
+    press_hysteresis_units: float = _f(
+        2.0, 0.0, 100.0, "... set again once the fingers have moved this far"
+    )
     open_tolerance_units: float = _f(
         20.0, 0.0, 1000.0, "release: open within this of the pre-grasp opening = let go"
     )

@@ -125,6 +125,7 @@ class Controller:
         self._held_once = False
         self._grip_force_n = 0.0  # the gripper's force reading this tick
         self._read_opening = -1.0  # the opening as the gripper reported it last tick
+        self._press_from = -1.0  # the measured opening the press target was last set from
         self._adapt_entry_force_n = 0.0  # ... when ADAPT was entered
         self.adapt_force_hits = 0  # ticks ADAPT's closing was held back by adapt_force_ratio_max
         self._start_wanted = False
@@ -249,6 +250,7 @@ class Controller:
         # 5. control law and safety
         sp = fsm.setpoint
         st = fsm.state
+        pressing = False
         if (
             st is State.CLOSING
             and self._gentle_touch
@@ -259,9 +261,18 @@ class Controller:
             sp.speed = cfg.contact_speed
         elif self._force_mode and self.grip.active and (st in _CARRYING or st is State.LIFT):
             # Press with the grip law's force: the opening target sits a little inside the
-            # measured one so that the position servo saturates at the force limit.
-            sp.opening = max(fsm.opening_floor, fsm.measured_opening - cfg.press_lead_units)
+            # measured one so that the position servo saturates at the force limit. It moves
+            # only once the fingers have moved press_hysteresis_units from where it was set:
+            # following every one-unit flicker of the reading, the target flickered too, and
+            # where the servo does not saturate (a stiff object held hard) the force followed
+            # it frame by frame, a change of the taxels the slip statistic reads as a slip
+            # that never ends (a wine bottle held at 10 N stayed in ADAPT).
+            read = fsm.measured_opening
+            if self._press_from < 0.0 or abs(read - self._press_from) >= cfg.press_hysteresis_units:
+                self._press_from = read
+            sp.opening = max(fsm.opening_floor, self._press_from - cfg.press_lead_units)
             sp.force = self.grip.force_units()
+            pressing = True
         elif st is State.ADAPT and sp.adapting:
             # The paper's theta' = theta + dtheta: the policy gives the command's offset from the
             # measured opening (as the demonstrations label it); the safety layer rate-limits it.
@@ -276,6 +287,8 @@ class Controller:
             # (until now the grip kept its force while the arm placed the object).
             sp.opening, sp.speed, sp.force = fsm.pregrasp_opening, cfg.grasp_speed, cfg.force_cap
             i.release_opened = True
+        if not pressing:
+            self._press_from = -1.0
         cmd = self.safety.clamp(sp, st, fsm.opening_floor)
         if st is State.ADAPT and margin < 0.0 and cmd.clamped & (CLAMP_FLOOR | CLAMP_FORCE):
             self._unstable_at_limit += 1

@@ -11,7 +11,7 @@ import numpy as np
 from agpt.control.fsm import TransitionRecord
 from agpt.control.runlog import TIMING_STAGES, TickLog
 from agpt.control.states import State
-from agpt.data.schema import CRUSH_AT_DROP_S
+from agpt.data.schema import is_slip_out_crush
 
 _HOLDING = frozenset({State.LIFT, State.HOLD, State.ADAPT})
 
@@ -114,10 +114,13 @@ def summarize(
     crush_t = first_flag_t_s(log, "sim.crushed")
     unstable_t = first_flag_t_s(log, "sim.unstable")
     sim_dropped = drop_t is not None
-    # As the evaluation reads it: a crush flag just before the drop is the slip-out spike.
-    sim_crushed = crush_t is not None and not (
-        drop_t is not None and crush_t >= drop_t - CRUSH_AT_DROP_S
-    )
+    # As the evaluation reads it: a crush flag just before the drop, on an object already
+    # sliding out, is the slip-out spike.
+    sim_crushed = crush_t is not None
+    if crush_t is not None and "sim.slip_mm" in log.f64:
+        t_s = log.f64["timestamp"][: log.n]
+        k = int(np.flatnonzero(log.f64["sim.crushed"][: log.n] > 0.5)[0])
+        sim_crushed = not is_slip_out_crush(t_s, log.f64["sim.slip_mm"][: log.n], k, drop_t)
     if sim_crushed:
         outcome = "crushed"  # simulator truth: the squeeze exceeded the object's crush force
     elif "lose" in triggers or "grounded" in triggers or sim_dropped:

@@ -18,6 +18,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 
 from agpt.profiles import PAD_4X4
@@ -170,9 +171,29 @@ SIM_COLUMNS: tuple[Column, ...] = tuple(
 
 _RESERVED_PREFIXES = ("observation.", "action.", "label.", "sim.")
 
-#: How to read ``sim.crushed``: a flag raised this close before a drop is the slip-out transient
-#: (the pad springs snap in as the object leaves, a force spike), not a squeeze that crushed it.
+#: How to read ``sim.crushed``: a flag raised this close before a drop, while the object is
+#: already sliding out (it moved ``SLIP_OUT_MM`` in the fingers over the ``SLIP_OUT_S`` before
+#: the flag), is the slip-out transient (the pad springs snap in as the object leaves, a force
+#: spike), not a squeeze that crushed it. A flag on an object still at rest in the fingers is a
+#: crush even when the drop follows: a wall pressed past its limit load carries less, and the
+#: object slides out of the dent (seen on the paperboard can, whose flag came 0.05 s before the
+#: slide began).
 CRUSH_AT_DROP_S = 0.25
+SLIP_OUT_MM = 0.5
+SLIP_OUT_S = 0.1
+
+
+def is_slip_out_crush(
+    t_s: np.ndarray, slip_mm: np.ndarray, k_crush: int, drop_t_s: float | None
+) -> bool:
+    """Is the crush flag first raised at tick ``k_crush`` the slip-out transient (see
+    ``CRUSH_AT_DROP_S``)? ``t_s`` and ``slip_mm`` (the object's travel in the fingers, truth)
+    are per tick."""
+    t = float(t_s[k_crush])
+    if drop_t_s is None or t < drop_t_s - CRUSH_AT_DROP_S:
+        return False
+    k0 = int(np.searchsorted(t_s, t - SLIP_OUT_S))
+    return bool(slip_mm[k_crush] - slip_mm[min(k0, k_crush)] >= SLIP_OUT_MM)
 
 
 @dataclass(frozen=True, slots=True)

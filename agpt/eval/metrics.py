@@ -5,8 +5,9 @@
   pads carry it, not the table), it has not dropped and has
   not been crushed (a thin wall squeezed past its limit load, the object's ``crush_force_n``,
   latches ``crushed``: a dented pill box is not "held"). ``held_any_g`` ignores crushing. A crush
-  flagged less than ``CRUSH_AT_DROP_S`` before a drop is the slip-out transient (the pads snap
-  in as the object leaves) and is not counted (``crush_at_drop`` records it).
+  flagged less than ``CRUSH_AT_DROP_S`` before a drop while the object already slides out is
+  the slip-out transient (the pads snap in as the object leaves) and is not counted
+  (``crush_at_drop`` records it; ``agpt.data.schema.is_slip_out_crush``).
 * **grip force relative to the minimum** -- the minimum per-pad normal force that carries the
   load is ``load / (2 mu)`` (Coulomb, two pads; ``load`` = the tangential force the pads carry,
   weight, pulls and inertia included). ``mean_force_ratio`` = mean normal force / mean minimum
@@ -34,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from agpt.data.schema import CRUSH_AT_DROP_S
+from agpt.data.schema import is_slip_out_crush
 from agpt.eval.spec import LOST_TICKS
 
 if TYPE_CHECKING:
@@ -87,14 +88,15 @@ def dropped_mask(s: Series) -> np.ndarray:
 
 
 def crush_index(s: Series) -> int | None:
-    """First tick of a crush that counts: not one within ``CRUSH_AT_DROP_S`` before the drop
-    (an object slipping out makes the pad springs snap in, a force spike, not a squeeze)."""
+    """First tick of a crush that counts: not the slip-out transient, a flag within
+    ``CRUSH_AT_DROP_S`` before the drop on an object already sliding out (the pad springs snap
+    in as it leaves, a force spike, not a squeeze; ``agpt.data.schema.is_slip_out_crush``)."""
     idx = np.flatnonzero(s.crushed)
     if not idx.size:
         return None
     k = int(idx[0])
     kd = drop_index(s)
-    if kd is not None and s.t_s[k] >= s.t_s[kd] - CRUSH_AT_DROP_S:
+    if is_slip_out_crush(s.t_s, s.slip_mm, k, None if kd is None else float(s.t_s[kd])):
         return None
     return k
 

@@ -285,3 +285,21 @@ def test_adapt_closes_no_further_past_the_force_ratio(engine_factory) -> None:
     assert ctrl.adapt_target() == 500.0 and ctrl.adapt_force_hits == 1
     ctrl.out[2] = 2.0  # loosening is never held back
     assert ctrl.adapt_target() == pytest.approx(502.0)
+
+
+def test_press_target_does_not_follow_a_one_unit_flicker(engine_factory) -> None:
+    """Held hard on glass the finger servo does not saturate (15 units of lead give about 10 N),
+    so a target that followed the opening reading's flicker by one unit moved the force with it
+    every frame, which the skin's slip statistic read as a slip that never ended."""
+    cfg = ControllerConfig(approach_timeout_s=3.0, grip_min_n=14.0, lift_boost=0.0)
+    ctrl = controller(engine_factory, cfg)
+    stat: list[float] = []
+    ctrl.on_tick.append(lambda c: stat.append(c.slip_stat))
+    ctrl.run(3.5)
+    cols = ctrl.log.columns()
+    hold = np.flatnonzero(cols["fsm.state"] == STATE_CODES[State.HOLD])
+    assert hold.size > 80
+    last = hold[-80:]  # the last half second of the hold
+    assert np.ptp(cols["action.opening"][last]) <= 1.0
+    assert np.ptp(cols["observation.force_n"][last]) < 0.1
+    assert np.median(np.asarray(stat)[last]) < cfg.slip_stat

@@ -60,10 +60,19 @@ def test_crush_just_before_a_drop_is_the_slip_out_transient() -> None:
     dropped[350:] = True
     crushed = np.zeros(n, dtype=bool)
     crushed[340:] = True  # 62 ms before the drop
-    s = _series(dropped=dropped, crushed=crushed)
-    assert crush_index(s) is None
+    slip = np.zeros(n)
+    slip[320:] = np.linspace(0.0, 15.0, n - 320)  # sliding out from 0.125 s before the drop
+    s = _series(dropped=dropped, crushed=crushed, slip_mm=slip)
+    assert crush_index(s) is None  # the pads snapping in as it leaves
+    s.slip_mm = np.zeros(n)
+    slip_late = np.zeros(n)
+    slip_late[342:] = np.linspace(0.0, 15.0, n - 342)  # the slide begins after the flag
+    for at_rest in (np.zeros(n), slip_late):
+        s.slip_mm = at_rest
+        assert crush_index(s) == 340  # pressed past its limit, then slid out of the dent
     crushed[:] = False
     crushed[200:] = True  # 0.9 s before: a real squeeze
+    s.slip_mm = slip
     assert crush_index(s) == 200
     held = held_mask(s)
     assert held[199] and not held[200:].any()
