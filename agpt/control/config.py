@@ -133,7 +133,7 @@ class ControllerConfig:
     knee_min_t: float = _f(4.0, 0.0, 100.0, "... its bend this many standard errors out")
     knee_reach: float = _f(1.6, 1.0, 100.0, "... and its vertex within this x the force")
     # With the points from the force channel only and the skins' squeeze taken off, the fit
-    # reads 1.01-1.09x the limit load once the grip passes 90 % of it on the mouthwash and
+    # reads 1.00-1.17x the limit load once the grip passes 90 % of it on the mouthwash and
     # milk bottle pours (python tools/knee_fit_check.py); with the initial grasp's points in,
     # it ran high enough that the margin had to be 0.87.
     knee_margin: float = _f(0.95, 0.1, 1.0, "the force stays below this x the fitted limit load")
