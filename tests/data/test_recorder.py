@@ -194,8 +194,21 @@ def test_ctrl_c_closes_the_log(tmp_path: Path) -> None:
     for _ in range(300):
         proc.stdout.readline()
     proc.send_signal(signal.SIGINT)
-    rest = proc.stdout.read().split()
-    proc.wait()
+    text = ""
+    for _ in range(3):
+        try:
+            text, _ = proc.communicate(timeout=10.0)
+            break
+        except subprocess.TimeoutExpired:
+            # An interrupt that lands while the interpreter runs a finaliser is only printed
+            # ("Exception ignored in ...") and the loop goes on (seen once in CI: the test
+            # waited for the writer forever); a user presses Ctrl-C again.
+            proc.send_signal(signal.SIGINT)
+    else:
+        proc.kill()
+        proc.communicate()
+        pytest.fail("the writer did not stop on three Ctrl-C")
+    rest = text.split()
     log = read_log(out)
     assert log.complete  # nothing lost, compacted
     last = int(rest[-1]) if rest else 300
