@@ -135,8 +135,12 @@ def test_flushes_every_half_second_of_rows(tmp_path: Path) -> None:
 
 _WRITER = textwrap.dedent(
     """
-    import sys, numpy as np
+    import signal, sys, numpy as np
     from agpt.data.recorder import RunRecorder
+    # Ctrl-C as in a terminal, whatever this process inherited: a test runner started in the
+    # background by a non-interactive shell passes SIGINT on ignored, and Python then installs
+    # no KeyboardInterrupt handler (the writer ran on after the signal, and the test hung).
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     rec = RunRecorder(sys.argv[1], source="hw")
     i = 0
     while True:
@@ -194,20 +198,12 @@ def test_ctrl_c_closes_the_log(tmp_path: Path) -> None:
     for _ in range(300):
         proc.stdout.readline()
     proc.send_signal(signal.SIGINT)
-    text = ""
-    for _ in range(3):
-        try:
-            text, _ = proc.communicate(timeout=10.0)
-            break
-        except subprocess.TimeoutExpired:
-            # An interrupt that lands while the interpreter runs a finaliser is only printed
-            # ("Exception ignored in ...") and the loop goes on (seen once in CI: the test
-            # waited for the writer forever); a user presses Ctrl-C again.
-            proc.send_signal(signal.SIGINT)
-    else:
+    try:
+        text, _ = proc.communicate(timeout=60.0)
+    except subprocess.TimeoutExpired:
         proc.kill()
         proc.communicate()
-        pytest.fail("the writer did not stop on three Ctrl-C")
+        pytest.fail("the writer did not stop within 60 s of Ctrl-C")
     rest = text.split()
     log = read_log(out)
     assert log.complete  # nothing lost, compacted
