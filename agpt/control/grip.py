@@ -56,6 +56,7 @@ class GripLaw:
         # Least-squares sums of the limit-load fit (zeroed by _restart_fit, made once).
         self._sx = [0.0, 0.0, 0.0, 0.0, 0.0]
         self._sxf = [0.0, 0.0, 0.0]
+        self._before_slip = [0.0] * 6
         self.reset()
 
     def reset(self) -> None:
@@ -72,6 +73,10 @@ class GripLaw:
         self.slips = 0
         self._restart_fit()
         self._x_max = 0.0  # the most squeeze seen past the first point, over the whole grasp
+        # The last slip's undo record (unload()): level, floor, trend, ratio, ratio floor,
+        # sensed load; made once, filled by slip().
+        self._undo = False
+        self._before_slip_relax = True
         self.limit_n = float("inf")  # the estimated limit load (the fit's vertex)
         self._proven_n = 0.0  # the highest force the wall has carried so far
         self._knee_hold = 0  # ticks the knee watch waits out after a slip
@@ -183,6 +188,12 @@ class GripLaw:
             self.transient_n = max(self.transient_n, max(severity - 1.0, 0.0) * c.slip_boost * base)
             self._jump(self.level_n + self.transient_n)
             return
+        # What the law held before this slip, should it turn out to be an unloading (unload()).
+        b = self._before_slip
+        b[0], b[1], b[2] = self.level_n, self.floor_n, self.trend_n_s
+        b[3], b[4], b[5] = self.ratio_n_per_mm, self.ratio_floor_n_per_mm, self._sensed_n
+        self._before_slip_relax = self._may_relax
+        self._undo = True
         slipped = self._step(force_n, severity, self.cap_n)
         self.ratio_n_per_mm = max(
             self.ratio_n_per_mm, self.level_n / max(shift_mm, c.load_shift_min_mm)
@@ -201,6 +212,19 @@ class GripLaw:
             self.trend_n_s = max(self.trend_n_s, rate * (1.0 + c.slip_boost)) if rate > 0 else 0.0
         self._sensed_n = max(self._sensed_n, self.level_n)
         self._slip_seen(t_s, slipped)
+
+    def unload(self) -> None:
+        """Real-time. The last slip was the load leaving (the skin's pattern springs back when a
+        pull ends, which the slip statistic cannot tell from a slip): what it changed is undone,
+        and the grip may ease again. Its time still counts as the last slip's."""
+        if not self._undo:
+            return
+        b = self._before_slip
+        self.level_n, self.floor_n, self.trend_n_s = b[0], b[1], b[2]
+        self.ratio_n_per_mm, self.ratio_floor_n_per_mm, self._sensed_n = b[3], b[4], b[5]
+        self._may_relax = self._before_slip_relax
+        self.transient_n = 0.0
+        self._undo = False
 
     def estimator_slip(self, force_n: float, shift_mm: float, t_s: float = 0.0) -> None:
         """Real-time. A debounced instability the skin did not show: the step of a slip, but

@@ -130,6 +130,7 @@ def aggregate_suite(runs: list[dict[str, Any]], controllers: Iterable[str]) -> d
             "slip_mm_mean": rnd(mean_of(r.get("slip_mm") for r in below)),
             "mean_force_ratio": rnd(mean_of(r.get("mean_force_ratio") for r in below)),
             "peak_force_ratio": rnd(mean_of(r.get("peak_force_ratio") for r in below)),
+            "after_force_ratio": rnd(mean_of(r.get("after_force_ratio") for r in below)),
             "reaction_s_median": rnd(median_of(reactions), 4),
             "no_reaction_runs": sum(1 for x in reactions if x is None),
             "slip_reaction_s_median": rnd(median_of(r.get("slip_reaction_s") for r in below), 4),

@@ -231,7 +231,9 @@ def render_markdown(data: dict[str, Any]) -> str:
             "Over the runs below the physical limit: success = no drop (drops before onset: the "
             "object was lost at the grasp or the lift, before the disturbance); slip = object "
             "travel relative to the fingers from the onset (truth); force ratio = grip force / "
-            "minimum needed over the disturbance window; reaction = onset to the first tightening "
+            "minimum needed over the disturbance window (after: over the run's last 0.5 s, 1 s "
+            "after the disturbance ended, where the grip has settled); reaction = onset to the "
+            "first tightening "
             "command; slip reaction = the first slip (0.1 mm in the fingers, truth) to the first "
             "tightening after it (people: about 74 ms; Johansson & Westling 1987)."
         )
@@ -245,6 +247,7 @@ def render_markdown(data: dict[str, Any]) -> str:
             "slip mm (median)",
             "force ratio mean",
             "force ratio peak",
+            "force ratio after",
             "reaction s (median)",
             "no reaction",
             "slip reaction s (median)",
@@ -268,6 +271,7 @@ def render_markdown(data: dict[str, Any]) -> str:
                         fmt(s["slip_mm_median"], 2),
                         fmt(s["mean_force_ratio"], 2),
                         fmt(s["peak_force_ratio"], 2),
+                        fmt(s.get("after_force_ratio"), 2),
                         fmt(s["reaction_s_median"], 3),
                         f"{s['no_reaction_runs']}",
                         fmt(s.get("slip_reaction_s_median"), 3),

@@ -385,3 +385,21 @@ def test_on_a_thin_wall_a_sliding_centroid_is_no_load() -> None:
             assert law._sensed_n == pytest.approx(0.5)
         else:
             assert law._sensed_n == pytest.approx(2.0)
+
+
+def test_an_unloading_read_as_a_slip_is_undone() -> None:
+    law = GripLaw(FLAT, 20.0)
+    law.start(1.0)
+    law.couple(1.0, 0.1)
+    law.slip(1.5, 0.3, t_s=2.0)  # a pull's slip: the step and the ratio it calibrates
+    before = (law.level_n, law.floor_n, law.ratio_n_per_mm, law.trend_n_s)
+    law.slip(3.0, 0.35, t_s=3.0)  # the pull ends: the skin springs back, read as a slip
+    assert law.level_n > before[0] and law.trend_n_s > 0.0
+    law.unload()
+    assert (law.level_n, law.floor_n, law.ratio_n_per_mm, law.trend_n_s) == before
+    assert law.transient_n == 0.0
+    law.unload()  # only the last slip is undone, once
+    assert law.level_n == before[0]
+    force = law.force_n
+    _run(law, 160, 800.0, force, 0.05)
+    assert law.force_n <= force - 0.9 * FLAT.grip_fall_n_s  # the grip comes down again

@@ -44,3 +44,33 @@ def test_a_reanchored_shift_carries_on_without_the_filters_lag() -> None:
     cue.reanchor(before)
     feed(1.9, State.HOLD, 200)
     assert i.load_shift_mm == pytest.approx(before, abs=1e-9)
+
+
+@pytest.mark.parametrize("left", [True, False])
+def test_a_slip_whose_load_leaves_is_an_unloading(left: bool) -> None:
+    """The skin's pattern springs back when a pull ends, which the slip statistic reads as a
+    slip. Once the skin is still, a load shift fallen below half of what it was before (and
+    that was well above the noise) means the load left: the slip's step is undone instead of
+    the shift being re-anchored (which held the pull's load in the estimate)."""
+    from agpt.control.grip import GripLaw
+    from agpt.control.grip_drive import ForceDrive
+    from agpt.control.slip import SkinSlip
+
+    cfg = CFG.replace(lift_boost=0.0)
+    grip = GripLaw(cfg, 20.0)
+    grip.start(2.0)
+    grip.couple(2.0, 0.3)
+    skin = SkinSlip(cfg, 2 * N)
+    pads = np.zeros(2 * N)
+    drive = ForceDrive(cfg, grip, skin, LoadCue(cfg, pads[:N], pads[N:]), False)
+    taxels, still, jolt = np.full(2 * N, 500.0), np.zeros(2 * N), np.full(2 * N, 400.0)
+    for _ in range(cfg.ticks(cfg.slip_blank_s) + 1):  # held still (past the start's blanking)
+        drive.margin(1.0, taxels, still, 0.3)
+    assert drive.margin(1.0, taxels, jolt, 0.3) < 0.0  # the skin's "slip"
+    level = grip.level_n
+    grip.slip(2.0, 0.3, t_s=1.0)  # the step the drive takes on it
+    assert grip.level_n > level
+    after = 0.05 if left else 0.3
+    for _ in range(cfg.ticks(cfg.slip_blank_s) + 1):
+        drive.margin(1.0, taxels, still, after)
+    assert (grip.level_n == level) is left
