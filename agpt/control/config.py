@@ -110,7 +110,7 @@ class ControllerConfig:
     transient_tau_s: float = _f(0.5, 0.01, 60.0, "... and fades with this time constant")
     slip_blank_s: float = _f(0.1, 0.0, 10.0, "... not within this of the grip's own step")
     unload_shift_mm: float = _f(
-        0.2, 0.0, 10.0, "a slip with the load shift above this before it ... (0: off)"
+        0.2, 0.0, 10.0, "a slip with the load shift at least this before it ... (0: off)"
     )
     unload_fraction: float = _f(0.5, 0.0, 1.0, "... and below this x it once still: an unload")
     adapt_rise_max: float = _f(

@@ -56,7 +56,7 @@ class GripLaw:
         # Least-squares sums of the limit-load fit (zeroed by _restart_fit, made once).
         self._sx = [0.0, 0.0, 0.0, 0.0, 0.0]
         self._sxf = [0.0, 0.0, 0.0]
-        self._before_slip = [0.0] * 6
+        self._before_slip = [0.0] * 7
         self.reset()
 
     def reset(self) -> None:
@@ -74,7 +74,7 @@ class GripLaw:
         self._restart_fit()
         self._x_max = 0.0  # the most squeeze seen past the first point, over the whole grasp
         # The last slip's undo record (unload()): level, floor, trend, ratio, ratio floor,
-        # sensed load; made once, filled by slip().
+        # sensed load, transient; made once, filled by slip().
         self._undo = False
         self._before_slip_relax = True
         self.limit_n = float("inf")  # the estimated limit load (the fit's vertex)
@@ -117,6 +117,7 @@ class GripLaw:
         ``lift_boost``. No load coupling yet."""
         c = self.cfg
         self.active = True
+        self._undo = False  # an unloading undoes a slip of the hold, not what came before it
         # The fit starts again on the force channel: in the initial grasp the fingers close
         # under position control and the force lags the squeeze, so those points bend the
         # curve less than the wall does and the vertex lands well above the limit load
@@ -137,6 +138,7 @@ class GripLaw:
         the probe's (the force reading lags the easing set-point)."""
         c = self.cfg
         self.coupled = True
+        self._undo = False
         held = self.level_n if self.probing else max(self.level_n, force_n)
         self.level_n = min(max(held, c.grip_min_n), self.cap_n)
         self.ratio_n_per_mm = self.level_n / max(shift_mm, c.load_shift_min_mm)
@@ -192,6 +194,7 @@ class GripLaw:
         b = self._before_slip
         b[0], b[1], b[2] = self.level_n, self.floor_n, self.trend_n_s
         b[3], b[4], b[5] = self.ratio_n_per_mm, self.ratio_floor_n_per_mm, self._sensed_n
+        b[6] = self.transient_n
         self._before_slip_relax = self._may_relax
         self._undo = True
         slipped = self._step(force_n, severity, self.cap_n)
@@ -213,17 +216,26 @@ class GripLaw:
         self._sensed_n = max(self._sensed_n, self.level_n)
         self._slip_seen(t_s, slipped)
 
-    def unload(self) -> None:
+    def unload(self) -> bool:
         """Real-time. The last slip was the load leaving (the skin's pattern springs back when a
-        pull ends, which the slip statistic cannot tell from a slip): what it changed is undone,
-        and the grip may ease again. Its time still counts as the last slip's."""
+        pull ends, which the slip statistic cannot tell from a slip): what it changed is undone
+        (with ADAPT's rise on it), and the grip may ease again as it could before. Its time
+        still counts as the last slip's. False when there is nothing to undo: the last slip was
+        the probe's, or something else has changed the law since (the first hold's coupling,
+        an estimator step, or the slip was kept: :meth:`keep_slip`)."""
         if not self._undo:
-            return
+            return False
         b = self._before_slip
-        self.level_n, self.floor_n, self.trend_n_s = b[0], b[1], b[2]
+        self.level_n, self.floor_n = min(b[0], self.cap_n), min(b[1], self.cap_n)
+        self.trend_n_s = b[2]
         self.ratio_n_per_mm, self.ratio_floor_n_per_mm, self._sensed_n = b[3], b[4], b[5]
+        self.transient_n = b[6]
         self._may_relax = self._before_slip_relax
-        self.transient_n = 0.0
+        self._undo = False
+        return True
+
+    def keep_slip(self) -> None:
+        """Real-time. The last slip stands (the skin is still and the load is there)."""
         self._undo = False
 
     def estimator_slip(self, force_n: float, shift_mm: float, t_s: float = 0.0) -> None:
@@ -237,6 +249,7 @@ class GripLaw:
         if self.probing:
             self.slip(force_n, shift_mm, t_s)
             return
+        self._undo = False  # a step of its own: the last skin slip's undo would erase it
         ceiling = min(self.cap_n, c.adapt_rise_max * max(self._sensed_n, c.grip_min_n))
         if self.level_n >= ceiling:
             return

@@ -54,21 +54,22 @@ class ForceDrive:
         if slip.update(taxels, delta_taxels, self.grip.force_n, shift_mm):
             margin = min(margin, -1.0)  # a slip, whatever the estimator says
         if slip.reanchor:
+            # Unless the load left: the load cue stood well above its noise before the "slip"
+            # and has fallen to less than half of it once the skin is still (a pull that
+            # ended), so nothing tore the grip. Read as a slip it stepped the grip up, set a
+            # trend from the slip before, and the re-anchoring held the pull's load in the
+            # estimate: a wine bottle went to 20 N after a 4 W pull.
             cfg = self.cfg
-            if (
+            unloaded = (
                 cfg.unload_shift_mm > 0.0
                 and slip.shift_at_slip >= cfg.unload_shift_mm
                 and shift_mm < cfg.unload_fraction * slip.shift_at_slip
-            ):
-                # The load cue stood well above its noise before the "slip" and has fallen to
-                # less than half of it once the skin is still: the load left (a pull that
-                # ended), it did not tear the grip. Read as a slip it stepped the grip up, set a
-                # trend from the slip before, and the re-anchoring held the pull's load in the
-                # estimate: a wine bottle went to 20 N after a 4 W pull.
-                self.grip.unload()
-            else:
+                and self.grip.unload()
+            )
+            if not unloaded:
                 # The object slid in the fingers: the load estimate carries on from its value
                 # before the slip.
+                self.grip.keep_slip()
                 self.load.reanchor(slip.shift_at_slip)
         return margin
 
@@ -88,6 +89,7 @@ class ForceDrive:
         st, grip, i, cfg = fsm.state, self.grip, fsm.inputs, self.cfg
         if st is State.APPROACH and before is not State.APPROACH:
             grip.reset()
+            self.slip.reset()  # a slip still going on from the last grasp is not this one's
             return
         if st is State.LIFT and not grip.active:
             grip.start(force_n)  # the initial grasp's force carries the lift

@@ -32,6 +32,10 @@ class SkinSlip:
         self._den = np.zeros(n_taxels)
         # The readout's frame-to-frame variance (counts^2): 2 x (4 counts)^2 until calibrated.
         self.var0 = 32.0
+        self.reset()
+
+    def reset(self) -> None:
+        """Real-time. A new grasp: no slip going on (the calibration stays)."""
         self.stat = 0.0  # this tick's statistic (about 1 while still)
         self.event = False  # a slip this tick
         self.continuing = False  # ... and it is the last one still going on

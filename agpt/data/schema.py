@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import pyarrow as pa
 
 from agpt.profiles import PAD_4X4
@@ -176,22 +177,26 @@ _RESERVED_PREFIXES = ("observation.", "action.", "label.", "sim.")
 #: the flag), is the slip-out transient (the pad springs snap in as the object leaves, a force
 #: spike), not a squeeze that crushed it. A flag on an object still at rest in the fingers is a
 #: crush even when the drop follows: a wall pressed past its limit load carries less, and the
-#: object slides out of the dent (seen on the paperboard can, whose flag came 0.05 s before the
-#: slide began).
+#: object slides out of the dent (seen on the paperboard can, whose flag came 0.05-0.1 s
+#: before the slide began). A flag raised after the drop is no crush of a held object.
 CRUSH_AT_DROP_S = 0.25
+#: ... the object's travel in the fingers that makes it "already sliding out" (mm) ...
 SLIP_OUT_MM = 0.5
+#: ... over this long before the flag (s).
 SLIP_OUT_S = 0.1
 
+_F64 = npt.NDArray[np.float64]
 
-def is_slip_out_crush(
-    t_s: np.ndarray, slip_mm: np.ndarray, k_crush: int, drop_t_s: float | None
-) -> bool:
-    """Is the crush flag first raised at tick ``k_crush`` the slip-out transient (see
-    ``CRUSH_AT_DROP_S``)? ``t_s`` and ``slip_mm`` (the object's travel in the fingers, truth)
-    are per tick."""
+
+def is_slip_out_crush(t_s: _F64, slip_mm: _F64, k_crush: int, drop_t_s: float | None) -> bool:
+    """Is the crush flag first raised at tick ``k_crush`` the slip-out transient, or raised
+    after the drop (see ``CRUSH_AT_DROP_S``)? ``t_s`` and ``slip_mm`` (the object's travel in
+    the fingers, truth) are per tick; ``drop_t_s``: when the object was dropped (None: never)."""
     t = float(t_s[k_crush])
     if drop_t_s is None or t < drop_t_s - CRUSH_AT_DROP_S:
         return False
+    if t >= drop_t_s:
+        return True
     k0 = int(np.searchsorted(t_s, t - SLIP_OUT_S))
     return bool(slip_mm[k_crush] - slip_mm[min(k0, k_crush)] >= SLIP_OUT_MM)
 

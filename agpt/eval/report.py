@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from agpt.data.schema import CRUSH_AT_DROP_S, SLIP_OUT_MM, SLIP_OUT_S
 from agpt.eval.acceptance import acceptance, acceptance_load_tracking
 from agpt.eval.aggregate import (
     aggregate_suite,
@@ -24,7 +25,9 @@ from agpt.eval.aggregate import (
     initial_grasp_summary,
 )
 from agpt.eval.controllers import CONTROLLERS, LABELS
+from agpt.eval.metrics import AFTER_WINDOW_S
 from agpt.eval.plots import plot_suite, plot_table1, plot_typical
+from agpt.eval.suite import SETTLE_S as SUITE_SETTLE_S
 
 REPORT_MD = "report.md"
 RESULTS_JSON = "results.json"
@@ -180,8 +183,10 @@ def render_markdown(data: dict[str, Any]) -> str:
     lines.append(
         "Mean ± sd over seeds of the heaviest true mass held intact (not dropped, not crushed); "
         "↓ = runs that dropped, ✕ = runs that crushed the object (“at grasp”: before the first "
-        "hold, i.e. at contact or while loading; a pad's force above its "
-        "`crush_force_n`; mass counted up to the crush; a flag within 0.25 s before a drop is the "
+        "hold, i.e. at contact or while loading; the wall squeezed past its limit load, the "
+        "peak of its force-squeeze curve at `crush_force_n`; mass counted up to the crush; a "
+        f"flag within {CRUSH_AT_DROP_S:g} s before a drop while the object already slides out "
+        f"({SLIP_OUT_MM:g} mm in the fingers over the {SLIP_OUT_S:g} s before the flag) is the "
         "slip-out transient and not counted). Limit = `holding_limit_g(20 N)`: the "
         "most two pads hold at the object's force cap, or its full mass."
     )
@@ -231,9 +236,9 @@ def render_markdown(data: dict[str, Any]) -> str:
             "Over the runs below the physical limit: success = no drop (drops before onset: the "
             "object was lost at the grasp or the lift, before the disturbance); slip = object "
             "travel relative to the fingers from the onset (truth); force ratio = grip force / "
-            "minimum needed over the disturbance window (after: over the run's last 0.5 s, 1 s "
-            "after the disturbance ended, where the grip has settled); reaction = onset to the "
-            "first tightening "
+            "minimum needed over the disturbance window (after: over the run's last "
+            f"{AFTER_WINDOW_S:g} s, {SUITE_SETTLE_S - AFTER_WINDOW_S:g} s after the disturbance "
+            "ended); reaction = onset to the first tightening "
             "command; slip reaction = the first slip (0.1 mm in the fingers, truth) to the first "
             "tightening after it (people: about 74 ms; Johansson & Westling 1987)."
         )

@@ -26,6 +26,9 @@ from agpt.sim.catalog import GRAVITY_M_S2, ObjectSpec
 from agpt.sim.disturbances import Disturbance, Push, Shake, Vibration
 
 ONSET_S = 0.5
+#: After the disturbance, long enough for ADAPT to settle back to HOLD (stable_settle_s 0.6 s
+#: after the last slip), which the recovery rate counts.
+SETTLE_S = 1.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -144,9 +147,7 @@ def suite_spec(
 ) -> RunSpec:
     d, peak = case_disturbance(case, obj)
     window = (ONSET_S, ONSET_S + case.duration_s)
-    # Long enough after the disturbance for ADAPT to settle back to HOLD (stable_settle_s 0.6 s
-    # after the last slip), which the recovery rate counts.
-    settle = 1.5
+    settle = SETTLE_S
     return RunSpec(
         protocol=protocol,
         case=case.name,

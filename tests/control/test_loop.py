@@ -300,6 +300,6 @@ def test_press_target_does_not_follow_a_one_unit_flicker(engine_factory) -> None
     hold = np.flatnonzero(cols["fsm.state"] == STATE_CODES[State.HOLD])
     assert hold.size > 80
     last = hold[-80:]  # the last half second of the hold
-    assert np.ptp(cols["action.opening"][last]) <= 1.0
+    assert np.ptp(cols["action.opening"][last]) == 0.0
     assert np.ptp(cols["observation.force_n"][last]) < 0.1
     assert np.median(np.asarray(stat)[last]) < cfg.slip_stat

@@ -61,15 +61,18 @@ def test_crush_just_before_a_drop_is_the_slip_out_transient() -> None:
     crushed = np.zeros(n, dtype=bool)
     crushed[340:] = True  # 62 ms before the drop
     slip = np.zeros(n)
-    slip[320:] = np.linspace(0.0, 15.0, n - 320)  # sliding out from 0.125 s before the drop
+    slip[320:] = np.linspace(0.0, 15.0, n - 320)  # sliding out from 0.125 s before the flag
     s = _series(dropped=dropped, crushed=crushed, slip_mm=slip)
     assert crush_index(s) is None  # the pads snapping in as it leaves
-    s.slip_mm = np.zeros(n)
     slip_late = np.zeros(n)
     slip_late[342:] = np.linspace(0.0, 15.0, n - 342)  # the slide begins after the flag
     for at_rest in (np.zeros(n), slip_late):
         s.slip_mm = at_rest
         assert crush_index(s) == 340  # pressed past its limit, then slid out of the dent
+    crushed[:] = False
+    crushed[360:] = True  # after the drop: no crush of a held object
+    s.slip_mm = np.zeros(n)
+    assert crush_index(s) is None
     crushed[:] = False
     crushed[200:] = True  # 0.9 s before: a real squeeze
     s.slip_mm = slip
