@@ -49,66 +49,55 @@ def test_a_reanchored_shift_carries_on_without_the_filters_lag() -> None:
     assert i.load_shift_mm == pytest.approx(before, abs=1e-9)
 
 
+def _slipped_drive(
+    after_mm: float, probe: bool = False, couple_between: bool = False
+) -> tuple[GripLaw, LoadCue, float, float]:
+    """The grip law and load cue behind a ForceDrive: held still at a load shift of 0.3 mm, a
+    slip of the skin and the grip's step on it, then the skin still at ``after_mm``. ``probe``:
+    the slip is the lift probe's; ``couple_between``: the first hold's coupling comes between
+    the slip and the skin's stillness. Returns the law, the cue, and the level before and
+    after the step."""
+    cfg = CFG.replace(lift_boost=0.0, lift_probe_rate=1.5 if probe else 0.0)
+    grip = GripLaw(cfg, 20.0)
+    grip.start(2.0)
+    if not probe and not couple_between:
+        grip.couple(2.0, 0.3)
+    pads = np.zeros(2 * N)
+    cue = LoadCue(cfg, pads[:N], pads[N:])
+    drive = ForceDrive(cfg, grip, SkinSlip(cfg, 2 * N), cue, False)
+    taxels, still, jolt = np.full(2 * N, 500.0), np.zeros(2 * N), np.full(2 * N, 400.0)
+    for _ in range(cfg.ticks(cfg.slip_blank_s) + 1):  # held still (past the start's blanking)
+        drive.margin(1.0, taxels, still, 0.3)
+    assert drive.margin(1.0, taxels, jolt, 0.3) < 0.0  # the skin's "slip"
+    before = grip.level_n
+    grip.slip(2.0, 0.3, t_s=1.0)  # the step the drive takes on it
+    if couple_between:
+        grip.couple(2.7, 0.3)  # the first hold fixes the ratio before the skin is still
+    stepped = grip.level_n
+    for _ in range(cfg.ticks(cfg.slip_blank_s) + 1):
+        drive.margin(1.0, taxels, still, after_mm)
+    return grip, cue, before, stepped
+
+
 @pytest.mark.parametrize("left", [True, False])
 def test_a_slip_whose_load_leaves_is_an_unloading(left: bool) -> None:
     """The skin's pattern springs back when a pull ends, which the slip statistic reads as a
     slip. Once the skin is still, a load shift fallen below half of what it was before (and
     that was well above the noise) means the load left: the slip's step is undone instead of
     the shift being re-anchored (which held the pull's load in the estimate)."""
-    cfg = CFG.replace(lift_boost=0.0)
-    grip = GripLaw(cfg, 20.0)
-    grip.start(2.0)
-    grip.couple(2.0, 0.3)
-    skin = SkinSlip(cfg, 2 * N)
-    pads = np.zeros(2 * N)
-    cue = LoadCue(cfg, pads[:N], pads[N:])
-    drive = ForceDrive(cfg, grip, skin, cue, False)
-    taxels, still, jolt = np.full(2 * N, 500.0), np.zeros(2 * N), np.full(2 * N, 400.0)
-    for _ in range(cfg.ticks(cfg.slip_blank_s) + 1):  # held still (past the start's blanking)
-        drive.margin(1.0, taxels, still, 0.3)
-    assert drive.margin(1.0, taxels, jolt, 0.3) < 0.0  # the skin's "slip"
-    level = grip.level_n
-    grip.slip(2.0, 0.3, t_s=1.0)  # the step the drive takes on it
-    assert grip.level_n > level
-    after = 0.05 if left else 0.3
-    for _ in range(cfg.ticks(cfg.slip_blank_s) + 1):
-        drive.margin(1.0, taxels, still, after)
-    assert (grip.level_n == level) is left
+    grip, cue, before, stepped = _slipped_drive(0.05 if left else 0.3)
+    assert stepped > before
+    assert grip.level_n == (before if left else stepped)
     # Kept, the shift carries on from its value before the slip (the centroid sits at 0 here).
     assert cue.ref_mm == pytest.approx(0.0 if left else -0.3)
-
-
-def _slipped_drive(probe: bool, couple_between: bool) -> tuple[GripLaw, LoadCue, float]:
-    """A slip at a load shift of 0.3 mm, then the skin still at 0.05 mm (the unloading case),
-    after the lift probe's slip or with the first hold's coupling in between."""
-    cfg = CFG.replace(lift_boost=0.0, lift_probe_rate=1.5 if probe else 0.0)
-    grip = GripLaw(cfg, 20.0)
-    grip.start(2.0)
-    if not probe and not couple_between:
-        grip.couple(2.0, 0.3)
-    skin = SkinSlip(cfg, 2 * N)
-    pads = np.zeros(2 * N)
-    cue = LoadCue(cfg, pads[:N], pads[N:])
-    drive = ForceDrive(cfg, grip, skin, cue, False)
-    taxels, still, jolt = np.full(2 * N, 500.0), np.zeros(2 * N), np.full(2 * N, 400.0)
-    for _ in range(cfg.ticks(cfg.slip_blank_s) + 1):
-        drive.margin(1.0, taxels, still, 0.3)
-    drive.margin(1.0, taxels, jolt, 0.3)
-    grip.slip(2.0, 0.3, t_s=1.0)
-    if couple_between:
-        grip.couple(2.7, 0.3)  # the first hold fixes the ratio before the skin is still
-    level = grip.level_n
-    for _ in range(cfg.ticks(cfg.slip_blank_s) + 1):
-        drive.margin(1.0, taxels, still, 0.05)
-    return grip, cue, level
 
 
 @pytest.mark.parametrize(("probe", "couple_between"), [(True, False), (False, True)])
 def test_only_the_holds_own_slip_is_undone(probe: bool, couple_between: bool) -> None:
     """The probe's slip has no undo record, and the first hold's coupling after a slip keeps
     it: in both the shift is re-anchored as after any slip, and nothing is rolled back."""
-    grip, cue, level = _slipped_drive(probe, couple_between)
-    assert grip.level_n == level
+    grip, cue, _, stepped = _slipped_drive(0.05, probe, couple_between)
+    assert grip.level_n == stepped
     assert cue.ref_mm == pytest.approx(-0.3)
     if couple_between:
         assert grip.ratio_n_per_mm > 0.0
