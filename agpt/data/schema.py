@@ -177,8 +177,8 @@ _RESERVED_PREFIXES = ("observation.", "action.", "label.", "sim.")
 #: the flag), is the slip-out transient (the pad springs snap in as the object leaves, a force
 #: spike), not a squeeze that crushed it. A flag on an object still at rest in the fingers is a
 #: crush even when the drop follows: a wall pressed past its limit load carries less, and the
-#: object slides out of the dent (seen on the paperboard can, whose flag came 0.05-0.1 s
-#: before the slide began). A flag raised after the drop is no crush of a held object.
+#: object slides out of the dent (the paperboard can's pours, dropped 0.07-0.11 s after the
+#: flag: docs/evaluation.md). A flag raised after the drop is no crush of a held object.
 CRUSH_AT_DROP_S = 0.25
 #: ... the object's travel in the fingers that makes it "already sliding out" (mm) ...
 SLIP_OUT_MM = 0.5
