@@ -83,12 +83,18 @@ class EpisodeSummary:
         return "\n".join(lines)
 
 
-def first_flag_t_s(log: TickLog, column: str) -> float | None:
-    """When a latched 0/1 log column was first raised (None: never, or no such column)."""
+def first_flag_index(log: TickLog, column: str) -> int | None:
+    """The tick a latched 0/1 log column was first raised (None: never, or no such column)."""
     if column not in log.f64:
         return None
     raised = np.flatnonzero(log.f64[column][: log.n] > 0.5)
-    return float(log.f64["timestamp"][raised[0]]) if raised.size else None
+    return int(raised[0]) if raised.size else None
+
+
+def first_flag_t_s(log: TickLog, column: str) -> float | None:
+    """When a latched 0/1 log column was first raised (None: never, or no such column)."""
+    k = first_flag_index(log, column)
+    return None if k is None else float(log.f64["timestamp"][k])
 
 
 def summarize(
@@ -111,16 +117,15 @@ def summarize(
     triggers = [h.trigger for h in hist]
     # Simulator truth (latched flags): the first time each was raised, None = never.
     drop_t = first_flag_t_s(log, "sim.dropped")
-    crush_t = first_flag_t_s(log, "sim.crushed")
+    k_crush = first_flag_index(log, "sim.crushed")
     unstable_t = first_flag_t_s(log, "sim.unstable")
     sim_dropped = drop_t is not None
     # As the evaluation reads it: a crush flag just before the drop, on an object already
     # sliding out, is the slip-out spike.
-    sim_crushed = crush_t is not None
-    if crush_t is not None and "sim.slip_mm" in log.f64:
-        t_s = log.f64["timestamp"][: log.n]
-        k = int(np.flatnonzero(log.f64["sim.crushed"][: log.n] > 0.5)[0])
-        sim_crushed = not is_slip_out_crush(t_s, log.f64["sim.slip_mm"][: log.n], k, drop_t)
+    sim_crushed = k_crush is not None
+    if k_crush is not None and "sim.slip_mm" in log.f64:
+        t_s, slip_mm = log.f64["timestamp"][: log.n], log.f64["sim.slip_mm"][: log.n]
+        sim_crushed = not is_slip_out_crush(t_s, slip_mm, k_crush, drop_t)
     if sim_crushed:
         outcome = "crushed"  # simulator truth: the squeeze exceeded the object's crush force
     elif "lose" in triggers or "grounded" in triggers or sim_dropped:

@@ -287,7 +287,7 @@ def suite_metrics(s: Series, spec: RunSpec) -> dict[str, Any]:
     if s.t_hold_s is None:
         out["dropped_before_onset"] = False
         out.update(slip_mm=None, mean_force_ratio=None, peak_force_ratio=None)
-        out["after_force_ratio"] = None
+        out.update(after_force_ratio=None)
         out.update(mean_force_n=None, peak_force_n=None, reaction_s=None, excess_force_n=None)
         out["slip_reaction_s"] = None
         return out
@@ -307,8 +307,8 @@ def suite_metrics(s: Series, spec: RunSpec) -> dict[str, Any]:
     mean_r, peak_r, mean_n, peak_n = force_ratios(s, window, spec.obj.friction)
     # Where the grip settles once the disturbance is over: the last AFTER_WINDOW_S of the run.
     after = (s.t_s >= end + spec.settle_s - AFTER_WINDOW_S) & gripped_mask(s)
-    out["after_force_ratio"] = _r(force_ratios(s, after, spec.obj.friction)[0], 3)
     out.update(
+        after_force_ratio=_r(force_ratios(s, after, spec.obj.friction)[0], 3),
         excess_force_n=_r(excess_force_n(s, window, spec.obj.friction), 3),
         slip_mm=round(max(0.0, slip), 3),
         mean_force_ratio=_r(mean_r, 3),

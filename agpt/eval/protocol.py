@@ -71,6 +71,8 @@ class Watch:
 
     def __init__(self, spec: RunSpec) -> None:
         self.spec = spec
+        # The evaluation's own stop rule reads the object and the simulator's truth; none of
+        # it reaches the controller, built from the width alone (tests/eval/test_no_oracle.py).
         self.cap = spec.obj.capacity_g - 1e-6
         self.t_hold: float | None = None
         self.t_full: float | None = None
@@ -406,7 +408,7 @@ def pour_spec(
 ) -> RunSpec:
     """The Table I protocol for one object: pour at ``rate_g_s`` from ``start_s`` after the first
     hold until the object drops or is full (then ``full_hold_s`` more)."""
-    fill_s = obj.capacity_g / rate_g_s
+    fill_s = obj.capacity_g / rate_g_s  # the scenario's pour (the world's), not the controller's
     pour = Pour(start_s=start_s, duration_s=fill_s * 1.5 + 5.0, rate_g_s=rate_g_s, jitter=jitter)
     return RunSpec(
         protocol=protocol,

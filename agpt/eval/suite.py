@@ -147,7 +147,6 @@ def suite_spec(
 ) -> RunSpec:
     d, peak = case_disturbance(case, obj)
     window = (ONSET_S, ONSET_S + case.duration_s)
-    settle = SETTLE_S
     return RunSpec(
         protocol=protocol,
         case=case.name,
@@ -156,8 +155,8 @@ def suite_spec(
         seed=seed,
         disturbances=(d,),
         window_s=window,
-        settle_s=settle,
-        max_duration_s=7.0 + window[1] + settle,
+        settle_s=SETTLE_S,
+        max_duration_s=7.0 + window[1] + SETTLE_S,
         models_dir=models_dir,
         servo=servo or SlipServoParams(),
         keep_series=keep_series,
