@@ -110,6 +110,7 @@ ABLATION: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("single best candidate, calibrated", "grid", {"combine": "best"}),
     ("single best candidate, uncalibrated", "grid", {"combine": "best", "calibrate": False}),
     ("always the stack", "grid", {"combine": "stack"}),
+    ("always the average", "grid", {"combine": "average"}),
     ("stacked, no Platt step", "grid", {"combine": "stack", "calibrate": False}),
     ("compression none only", "grid", {"compressions": ("none",)}),
     ("compression quantile only", "grid", {"compressions": ("quantile",)}),
@@ -344,7 +345,11 @@ def main() -> int:
         + ") were not looked at until it was fixed: on them alone (pooled over their rows) "
         + ", ".join(f"{k} {v:.4f}" for k, v in blind_auc.items())
         + ". The earlier grid of this report (reg_covar 1 or 3) had been settled by looking at "
-        "all five outer folds; it is gone.",
+        "all five outer folds; it is gone. The `average` way of combining is not blind: it was "
+        "added after the winner and the stack had been seen behind the forest on all five "
+        "outer folds of this partition and of the three below (pooled, averaged over the four "
+        "partitions: -0.0044 from the forest before it), so the folds 4, 5 figure is no "
+        "longer an unseen one for that choice.",
         "",
         "## Model selection is opt-in",
         "",
@@ -364,11 +369,15 @@ def main() -> int:
         "|---|---|---|---|---|---|",
         *(ab_rows if ablation else ["| (run without --no-ablation) | | | | | |"]),
         "",
-        "* **stacking and calibration**: one winner of a noisy inner selection against a "
-        "non-negative logistic stack of the candidates' out-of-fold scores. `combine = auto` "
-        "(the default) takes whichever of the two scores higher when the combining is itself "
-        "cross-validated over the inner folds: a stack fitted and judged on the same "
-        "out-of-fold scores is optimistic. On this table the two are level; on the simulated "
+        "* **stacking, averaging and calibration**: one winner of a noisy inner selection, a "
+        "non-negative logistic stack of the candidates' out-of-fold scores, or the "
+        "equal-weight average of the best candidate of each of the 8 best transforms. "
+        "`combine = auto` (the default) takes whichever of the three scores highest when the "
+        "combining is itself cross-validated over the inner folds: a stack fitted and judged "
+        "on the same out-of-fold scores is optimistic, and the average has no weights to fit. "
+        "The average joined the choice because, on other random partitions of the objects "
+        "(below), the winner and the stack fell 0.005-0.01 behind the forest: the inner "
+        "ranking of near-equal candidates is mostly which objects shared a fold. On the simulated "
         "sets (nine training objects) the stack lowered the held-out AUC and auto takes the "
         "single best (docs/training/sim_selection.md). The Platt step maps each training "
         "set's model to a log-odds of stable, so models selected on different folds share a "

@@ -78,7 +78,8 @@ class StabilityTrainConfig:
     #: auto, density vs ratio) by grouped cross-validation over the objects (see
     #: StabilityEstimator.select); off by default, the settings above are then used as given.
     select: bool = False
-    #: With select: how the candidates are combined (SelectGrid.combine: auto | stack | best).
+    #: With select: how the candidates are combined (SelectGrid.combine: auto | stack | best |
+    #: average).
     combine: str = "auto"
 
 

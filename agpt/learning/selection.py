@@ -44,8 +44,12 @@ class SelectGrid:
     candidates' out-of-fold scores are combined (``combine``): ``stack`` = non-negative
     L2-penalised logistic regression of the label on the standardised scores, keeping at most
     ``max_members`` (Breiman's stacking: a weighted product of the mixtures' likelihood
-    ratios, an ensemble of Gaussian mixtures); ``best`` = the single best candidate; ``auto``
-    = whichever of the two (and, with mode auto, of density and ratio) scores the higher ROC
+    ratios, an ensemble of Gaussian mixtures); ``best`` = the single best candidate;
+    ``average`` = the equal-weight sum of the standardised scores of the best candidate of
+    each of the ``max_members`` best transforms (no weights fitted, so nothing that can fit a
+    few objects' particulars; one per transform, because the mixtures of one transform differ
+    little); ``auto``
+    = whichever of the three (and, with mode auto, of density and ratio) scores the higher ROC
     AUC when the combining itself is cross-validated over the same folds (the weights or the
     best candidate chosen on the other folds' out-of-fold scores, then applied to the fold's).
     A stack fitted and judged on the same scores is optimistic: on a few objects it fits their
@@ -75,7 +79,7 @@ class SelectGrid:
     covariance_types: tuple[str, ...] = ("full", "diag")
     #: Above this many features the unprojected mixtures are not tried.
     max_unprojected_dim: int = 40
-    combine: str = "auto"  # auto | stack | best
+    combine: str = "auto"  # auto | stack | best | average
     max_members: int = 8
     #: L2 penalty on the stacking weights (per row of the mean log-loss; scores standardised).
     stack_penalty: float = 1e-2
@@ -115,9 +119,9 @@ def select(est: Any, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None) ->
 
     t0 = time.perf_counter()
     grid = est.select_grid
-    if grid.combine not in ("auto", "stack", "best"):
+    if grid.combine not in ("auto", "stack", "best", "average"):
         raise ValueError(
-            f"select_grid.combine={grid.combine!r}: expected 'auto', 'stack' or 'best'"
+            f"select_grid.combine={grid.combine!r}: expected 'auto', 'stack', 'best' or 'average'"
         )
     if est.select_metric not in ("pooled", "mean_fold"):
         raise ValueError(f"select_metric={est.select_metric!r}: expected pooled or mean_fold")
@@ -209,7 +213,7 @@ def select(est: Any, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None) ->
         )
     # (3) combine, per mode and way; the pair whose combining scores the higher ROC AUC when
     # it is cross-validated itself wins (with one way and one mode there is nothing to choose).
-    hows = ("stack", "best") if grid.combine == "auto" else (grid.combine,)
+    hows = ("stack", "best", "average") if grid.combine == "auto" else (grid.combine,)
     pairs = [(m, how) for m in modes for how in hows if any(mm == m for _, mm in oof)]
     cands = {m: [st for (st, mm) in oof if mm == m] for m in modes}
 
@@ -224,6 +228,7 @@ def select(est: Any, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None) ->
             max_members=grid.max_members,
             penalty=grid.stack_penalty,
             calibrate=calibrate,
+            keys=[st.transform() for st in cands[m]],
         )
 
     def crossvalidated(m: str, how: str) -> float:

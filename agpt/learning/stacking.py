@@ -1,7 +1,8 @@
 """Stacking of the model selection: candidates' out-of-fold scores -> one weighted sum.
 
 A non-negative L2-penalised logistic regression of the label on the standardised scores picks at
-most ``max_members`` candidates and their weights (or ``how="best"`` keeps the single best),
+most ``max_members`` candidates and their weights (``how="best"`` keeps the single best,
+``how="average"`` the equal-weight mean of the best of the ``max_members`` best transforms),
 and a logistic fit (Platt) maps the sum to a log-odds of stable (see
 :class:`agpt.learning.selection.SelectGrid`).
 """
@@ -25,9 +26,14 @@ def combine(
     max_members: int,
     penalty: float,
     calibrate: bool,
+    keys: Sequence[Any] | None = None,
 ) -> dict[str, Any]:
     """Combine candidates' out-of-fold scores: weights and bias of score = bias + sum w_i
-    s_i, the chosen candidates, the combined out-of-fold scores and their ROC AUC."""
+    s_i, the chosen candidates, the combined out-of-fold scores and their ROC AUC.
+
+    ``keys`` (one per candidate, e.g. its input transform) group candidates for ``average``,
+    which takes the best of each of the ``max_members`` best groups: the mixtures of one
+    transform differ little, so averaging several of them adds no diversity."""
     from sklearn.metrics import roc_auc_score
 
     S = np.column_stack(scores)
@@ -37,6 +43,17 @@ def combine(
     if how == "best":
         keep = [int(np.argmax(single))]
         w_std = np.ones(1)
+        b = 0.0
+    elif how == "average":
+        keep, seen = [], set()
+        for i in np.argsort(-single, kind="stable"):
+            k = i if keys is None else keys[i]
+            if k not in seen:
+                seen.add(k)
+                keep.append(int(i))
+            if len(keep) == max_members:
+                break
+        w_std = np.full(len(keep), 1.0 / len(keep))
         b = 0.0
     else:
         Zs = S / sd
@@ -48,7 +65,7 @@ def combine(
         w_std, b = nonneg_logistic(Zs[:, keep], y, penalty)
         if not (w_std > 0).any():
             keep, w_std, b = [int(np.argmax(single))], np.ones(1), 0.0
-    weights = w_std / sd[keep] if how == "stack" else w_std
+    weights = w_std / sd[keep] if how in ("stack", "average") else w_std
     comb = S[:, keep] @ weights + b
     if calibrate:
         a, c = platt(comb, y)

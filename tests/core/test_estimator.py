@@ -260,23 +260,26 @@ def test_selection_stacks_grouped_cv_candidates_and_core_agrees(tmp_path: Path) 
     assert core.metrics["selection"]["label"] == sel["label"]
 
 
+HOWS = ("stack", "best", "average")
+
+
 def test_auto_combine_picks_the_cross_validated_best_way_and_mode() -> None:
     """combine="auto" (the default) cross-validates the combining itself: for each mode, the
-    stack and the single best candidate are chosen on the other folds' out-of-fold scores and
-    scored on the fold's; the pair with the higher AUC is the one fitted."""
+    stack, the single best candidate and the average are chosen on the other folds' out-of-fold
+    scores and scored on the fold's; the pair with the higher AUC is the one fitted."""
     X, y, groups = _data(10, n=400)
     est = StabilityEstimator(
         mode="auto", select=True, select_folds=3, select_grid=_small_grid(), select_seconds=1e9
     ).fit(X, y, groups=groups)
     sel = est.selection_
     honest = sel["combine_cv_auc"]
-    assert set(honest) == {"density stack", "density best", "ratio stack", "ratio best"}
+    assert set(honest) == {f"{m} {h}" for m in ("density", "ratio") for h in HOWS}
     assert all(0.5 < v <= 1.0 for v in honest.values())
     assert f"{sel['mode']} {sel['combine']}" == max(honest, key=honest.get)
     # The model fitted is the one that way gives when it is asked for, and the figures of a
     # way do not depend on which other ways are tried.
     forced = {}
-    for how in ("stack", "best"):
+    for how in HOWS:
         forced[how] = StabilityEstimator(
             mode="auto",
             select=True,
@@ -290,6 +293,12 @@ def test_auto_combine_picks_the_cross_validated_best_way_and_mode() -> None:
         for key, v in fsel["combine_cv_auc"].items():
             assert v == pytest.approx(honest[key], abs=1e-12)
     assert len(forced["best"].members_) == 1
+    # The average: the best candidate of each transform (here the 2 x 2 transforms, fewer
+    # than max_members), equal weights on the standardised scores.
+    avg = forced["average"]
+    labels = [m["label"].split(" K=")[0] for m in avg.selection_["members"]]
+    assert len(labels) == len(set(labels)) == 4
+    assert len(avg.stages_) == 4
     chosen = forced[sel["combine"]]
     assert chosen.selection_["label"] == sel["label"] and chosen.mode_ == est.mode_
     np.testing.assert_array_equal(chosen.score(X), est.score(X))

@@ -63,13 +63,14 @@ def test_real_data_subsample_selects_by_grouped_cv_and_core_agrees(tmp_path: Pat
     sel = est.selection_
     assert sel["grouped"] and sel["folds"] == 4
     assert len(sel["tried"]) == 6 + 2 * 4 - 2  # screen 3 x 2 transforms, then 2 x 4 mixtures
-    # The members are candidates the grouped CV scored (stacked or the single best, as the
-    # cross-validated combining chose); the two best-screened transforms got the mixture grid.
+    # The members are candidates the grouped CV scored (stacked, averaged or the single best,
+    # as the cross-validated combining chose); the two best-screened transforms got the grid.
     labels = {t["label"] for t in sel["tried"]}
     assert {m["label"] for m in sel["members"]} <= labels
     assert len(sel["top_transforms"]) == 2
-    assert sel["combine"] in ("stack", "best") and len(sel["combine_cv_auc"]) == 4
-    assert sel["cv_auc"] >= sel["best_single_cv_auc"] - 0.01
+    assert sel["combine"] in ("stack", "best", "average") and len(sel["combine_cv_auc"]) == 6
+    if sel["combine"] == "stack":  # fitted on those out-of-fold scores (the average is not)
+        assert sel["cv_auc"] >= sel["best_single_cv_auc"] - 0.01
     path = est.save(tmp_path / "real.safetensors", features=table.features)
     core = load_stability(path)
     assert core.metadata["agpt.format_version"] == "4"  # a stacked, calibrated ensemble
