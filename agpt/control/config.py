@@ -109,6 +109,12 @@ class ControllerConfig:
     slip_severity_max: float = _f(4.0, 1.0, 100.0, "... up to this x the ordinary step")
     transient_tau_s: float = _f(0.5, 0.01, 60.0, "... and fades with this time constant")
     slip_blank_s: float = _f(0.1, 0.0, 10.0, "... not within this of the grip's own step")
+    # A firmer press scales each pad's pattern; a slip moves it. Inside the blank, the change
+    # left once each pad's own scaling is projected out still counts as a slip above this (on
+    # a rigid object only: docs/controller.md, "Grip"). 0 = the blank hides every slip.
+    slip_shear_stat: float = _f(
+        60.0, 0.0, 1e9, "... unless the change, each pad's scaling taken out, is above this"
+    )
     unload_shift_mm: float = _f(
         0.2, 0.0, 10.0, "a slip with the load shift at least this before it ... (0: off)"
     )

@@ -283,6 +283,10 @@ class GripLaw:
         # and slipping would take turns until the object goes).
         self._may_relax = False
 
+    def wall_gives(self) -> bool:
+        """Real-time. See :meth:`_wall_gives`."""
+        return self._wall_gives()
+
     def _wall_gives(self) -> bool:
         """Real-time. The wall has shown ``knee_min_units`` of its own squeeze: a thin wall,
         whose limit load the fit must see before the grip gets there."""

@@ -51,7 +51,8 @@ class ForceDrive:
         # grasps firmer than any demonstration slightly unstable too.
         margin += self.cfg.margin_deadband
         slip = self.slip
-        if slip.update(taxels, delta_taxels, self.grip.force_n, shift_mm):
+        rigid = not self.grip.wall_gives()
+        if slip.update(taxels, delta_taxels, self.grip.force_n, shift_mm, rigid):
             margin = min(margin, -1.0)  # a slip, whatever the estimator says
         if slip.reanchor:
             # Unless the load left: the load cue stood well above its noise before the "slip"

@@ -6,6 +6,9 @@ frames far more than a still grasp's do. The statistic is the mean over the taxe
 ``dS^2 / (var0 + (slip_rel_noise * S)^2)``: ``var0`` is the readout's frame-to-frame variance,
 measured on the unloaded calibration frames, ``slip_rel_noise`` the variation of a still loaded
 taxel. It is about 1 while the object is held still and tens to thousands while it slides.
+Right after the grip's own step, which changes every loaded taxel too, a second statistic
+decides: the same sum over what is left of each pad's change once its projection on the pad's
+own pattern is removed (a firmer press scales the pattern, a slide moves it).
 
 Real-time: :meth:`SkinSlip.update` runs every tick of the hold and allocates nothing.
 """
@@ -26,10 +29,13 @@ F64 = npt.NDArray[np.float64]
 class SkinSlip:
     """The slip statistic and what follows from it, tick by tick."""
 
-    def __init__(self, cfg: ControllerConfig, n_taxels: int) -> None:
+    def __init__(self, cfg: ControllerConfig, n_taxels: int, n_pads: int = 2) -> None:
         self.cfg = cfg
         self._num = np.zeros(n_taxels)
         self._den = np.zeros(n_taxels)
+        self._res = np.zeros(n_taxels)
+        per = n_taxels // n_pads
+        self._pads = [slice(k * per, (k + 1) * per) for k in range(n_pads)]
         # The readout's frame-to-frame variance (counts^2): 2 x (4 counts)^2 until calibrated.
         self.var0 = 32.0
         self.reset()
@@ -37,6 +43,7 @@ class SkinSlip:
     def reset(self) -> None:
         """Real-time. A new grasp: no slip going on (the calibration stays)."""
         self.stat = 0.0  # this tick's statistic (about 1 while still)
+        self.shear_stat = 0.0  # ... of the change left once each pad's scaling is taken out
         self.event = False  # a slip this tick
         self.continuing = False  # ... and it is the last one still going on
         self.reanchor = False  # this tick the skin is still again after a slip
@@ -54,7 +61,14 @@ class SkinSlip:
         var = 2.0 * (cal.noise_counts * cal.gain) ** 2
         self.var0 = max(float(np.median(var)), 1.0)
 
-    def update(self, taxels: F64, delta_taxels: F64, grip_force_n: float, shift_mm: float) -> bool:
+    def update(
+        self,
+        taxels: F64,
+        delta_taxels: F64,
+        grip_force_n: float,
+        shift_mm: float,
+        shear_ok: bool = True,
+    ) -> bool:
         """Real-time. This tick's statistic from the calibrated taxels and their change; True
         while the margin is to be held negative (for ``unstable_ticks`` after a slip). A tick
         above ``slip_stat`` is a slip; for ``slip_blank_s`` after the grip's own step (a firmer
@@ -73,16 +87,29 @@ class SkinSlip:
         np.square(delta_taxels, out=num)
         np.divide(num, den, out=num)
         self.stat = float(num.mean())
+        # A firmer press scales each pad's pattern; a slip moves it. What is left of the change
+        # once its projection on the pad's own pattern is removed is what a press cannot give.
+        res = self._res
+        for sl in self._pads:
+            t, d, r = taxels[sl], delta_taxels[sl], res[sl]
+            tt = float(np.dot(t, t))
+            np.multiply(t, float(np.dot(d, t)) / tt if tt > 0.0 else 0.0, out=r)
+            np.subtract(d, r, out=r)
+        np.square(res, out=res)
+        np.divide(res, den, out=res)
+        self.shear_stat = float(res.mean())
         step = abs(grip_force_n - self._force_n) / max(self._force_n, 0.1)
         if step > 0.05:
             self._force_n = grip_force_n
             self._blank = cfg.ticks(cfg.slip_blank_s)
             self._own_stat = 4.0 * (step / max(cfg.slip_rel_noise, 1e-6)) ** 2
         bar = cfg.slip_stat
+        moved = False
         if self._blank > 0:
             self._blank -= 1
             bar = max(bar, self._own_stat)
-        if self.stat > bar:
+            moved = shear_ok and 0.0 < cfg.slip_shear_stat < self.shear_stat
+        if self.stat > bar or moved:
             self.event = True
             self._latch = cfg.unstable_ticks
             self.continuing = self._still_left > 0

@@ -65,3 +65,29 @@ def test_the_skin_still_again_reanchors_the_load_once() -> None:
         det.update(jump, np.zeros(32), 1.0, 0.5)
         seen += det.reanchor
     assert seen == 1 and det.shift_at_slip == 0.2
+
+
+def test_a_slide_that_goes_on_through_the_blank_is_seen_by_its_shear() -> None:
+    """Inside the blank after the grip's own step, a change that scales each pad's pattern (a
+    firmer press) is no slip however large; one that moves the pattern (the object sliding on
+    under a tug) is, on a rigid object; a giving wall keeps the whole blank."""
+    s0 = np.zeros(32)
+    s0[[5, 6, 9, 10]] = 400.0  # each pad's contact patch, 2 x 2 taxels
+    s0[[21, 22, 25, 26]] = 400.0
+    moved = np.roll(s0.reshape(2, 16), 1, axis=1).ravel()  # the patches one taxel on
+
+    def stepped() -> SkinSlip:
+        det = SkinSlip(CFG, 32)
+        det.update(s0, np.zeros(32), 1.0, 0.0)
+        det.update(s0, np.zeros(32), 1.35, 0.0)  # the grip's 35 % step: the blank starts
+        return det
+
+    det = stepped()
+    pressed = s0 * 1.6  # far more than the step: the plain statistic alone would call it
+    assert det.update(pressed, pressed - s0, 1.35, 0.0, True) is False
+    assert det.shear_stat < 1e-9 < CFG.slip_shear_stat < det.stat
+    det = stepped()
+    assert det.update(moved, moved - s0, 1.35, 0.0, True)
+    assert det.shear_stat > CFG.slip_shear_stat
+    det = stepped()
+    assert det.update(moved, moved - s0, 1.35, 0.0, False) is False  # the wall gives
