@@ -157,7 +157,11 @@ def write_report(args: argparse.Namespace, out: dict) -> None:  # type: ignore[t
         f"({n_obj // folds} to {-(-n_obj // folds)} a fold). A stack fitted and judged on the "
         "same out-of-fold scores can fit those few objects' particulars; cross-validating the "
         "combining itself took "
-        + ("the single best candidate" if sel["combine"] == "best" else "the stack")
+        + {
+            "best": "the single best candidate",
+            "stack": "the stack",
+            "average": "the equal-weight average",
+        }[sel["combine"]]
         + " here. docs/training/real_data.md has the "
         "same choice on the real BioTac table.",
         "",

@@ -111,7 +111,8 @@ class ControllerConfig:
     slip_blank_s: float = _f(0.1, 0.0, 10.0, "... not within this of the grip's own step")
     # A firmer press scales each pad's pattern; a slip moves it. Inside the blank, the change
     # left once each pad's own scaling is projected out still counts as a slip above this (on
-    # a rigid object only: docs/controller.md, "Grip"). 0 = the blank hides every slip.
+    # a rigid object only: docs/controller.md, "Grip"). 0 = off (only the plain statistic above
+    # the step's bar counts).
     slip_shear_stat: float = _f(
         60.0, 0.0, 1e9, "... unless the change, each pad's scaling taken out, is above this"
     )

@@ -36,6 +36,13 @@ class SkinSlip:
         self._res = np.zeros(n_taxels)
         per = n_taxels // n_pads
         self._pads = [slice(k * per, (k + 1) * per) for k in range(n_pads)]
+        self._res_pads = [self._res[sl] for sl in self._pads]
+        # Per-pad views of the input buffers, made again only when other buffers come in (the
+        # loop passes the same feature buffers every tick: no views made per tick).
+        self._t_src: F64 | None = None
+        self._d_src: F64 | None = None
+        self._t_pads: list[F64] = []
+        self._d_pads: list[F64] = []
         # The readout's frame-to-frame variance (counts^2): 2 x (4 counts)^2 until calibrated.
         self.var0 = 32.0
         self.reset()
@@ -73,7 +80,8 @@ class SkinSlip:
         while the margin is to be held negative (for ``unstable_ticks`` after a slip). A tick
         above ``slip_stat`` is a slip; for ``slip_blank_s`` after the grip's own step (a firmer
         press changes the taxels too, by about the step's fraction) only a statistic above
-        four times what that step alone gives counts, so a slip that goes on is caught again.
+        four times what that step alone gives counts, so a slip that goes on is caught again,
+        or, with ``shear_ok`` (a rigid object), a ``shear_stat`` above ``slip_shear_stat``.
         ``reanchor`` is set on the tick the skin has been still for ``slip_blank_s`` after a
         slip: the object slid in the fingers, and the load estimate should carry on from
         ``shift_at_slip``, the shift on the tick before the slip."""
@@ -89,9 +97,12 @@ class SkinSlip:
         self.stat = float(num.mean())
         # A firmer press scales each pad's pattern; a slip moves it. What is left of the change
         # once its projection on the pad's own pattern is removed is what a press cannot give.
+        if taxels is not self._t_src:
+            self._t_src, self._t_pads = taxels, [taxels[sl] for sl in self._pads]
+        if delta_taxels is not self._d_src:
+            self._d_src, self._d_pads = delta_taxels, [delta_taxels[sl] for sl in self._pads]
         res = self._res
-        for sl in self._pads:
-            t, d, r = taxels[sl], delta_taxels[sl], res[sl]
+        for t, d, r in zip(self._t_pads, self._d_pads, self._res_pads, strict=True):
             tt = float(np.dot(t, t))
             np.multiply(t, float(np.dot(d, t)) / tt if tt > 0.0 else 0.0, out=r)
             np.subtract(d, r, out=r)

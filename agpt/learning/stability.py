@@ -38,7 +38,8 @@ Two more optional stages, both computed by the core too (model format version 3)
 transform (compression x projection) is screened, the mixture grid (components, ``reg_covar``,
 covariance type) is crossed with the best transforms, and the candidates' out-of-fold scores are
 combined: stacked (a non-negative logistic regression picks at most ``max_members`` of them and
-their weights) or the single best taken, whichever ranks higher when the combining is itself
+their weights), the single best taken, or the best of each of the ``max_members`` best
+transforms averaged with equal weights, whichever ranks highest when the combining is itself
 cross-validated (``SelectGrid.combine``), and a logistic fit (Platt) maps the sum to a log-odds
 of stable. The model is then
 

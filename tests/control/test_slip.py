@@ -83,7 +83,7 @@ def test_a_slide_that_goes_on_through_the_blank_is_seen_by_its_shear() -> None:
         return det
 
     det = stepped()
-    pressed = s0 * 1.6  # far more than the step: the plain statistic alone would call it
+    pressed = s0 * 1.6  # far more than the step, a large plain statistic, no shear
     assert det.update(pressed, pressed - s0, 1.35, 0.0, True) is False
     assert det.shear_stat < 1e-9 < CFG.slip_shear_stat < det.stat
     det = stepped()
