@@ -127,8 +127,12 @@ class RowBuffer:
         self.n += 1
 
     def take(self, arrow_schema: pa.Schema | None = None) -> pa.Table:
-        """The buffered rows as a table (then empty)."""
-        arrays = [_column_array(c, self.columns[c.name]) for c in self.schema.columns]
+        """The buffered rows as a table (then empty). Only the first ``n`` values of each column
+        count: ``n`` grows once a whole row is in, so a row cut short by a Ctrl-C landing inside
+        :meth:`append` (KeyboardInterrupt is no RecorderError: nothing undoes it) is left out
+        instead of making the columns ragged and losing every buffered row at close."""
+        n = self.n
+        arrays = [_column_array(c, self.columns[c.name][:n]) for c in self.schema.columns]
         for v in self.columns.values():
             v.clear()
         self.n = 0

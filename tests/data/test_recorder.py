@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -198,11 +199,17 @@ def test_ctrl_c_closes_the_log(tmp_path: Path) -> None:
     for _ in range(300):
         proc.stdout.readline()
     proc.send_signal(signal.SIGINT)
+    # Read the rest through proc.stdout itself: readline() has already pulled lines past the
+    # 300th into its buffer, which communicate(timeout=...) would skip (it reads the pipe's
+    # descriptor), losing the rows' numbers. A timer kills a writer that does not stop.
+    watchdog = threading.Timer(60.0, proc.kill)
+    watchdog.start()
     try:
-        text, _ = proc.communicate(timeout=60.0)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
+        text = proc.stdout.read()
+        proc.wait()
+    finally:
+        watchdog.cancel()
+    if proc.returncode == -signal.SIGKILL:
         pytest.fail("the writer did not stop within 60 s of Ctrl-C")
     rest = text.split()
     log = read_log(out)
@@ -241,3 +248,20 @@ def test_foreign_or_incomplete_parquet_is_refused(tmp_path: Path) -> None:
         read_log(tmp_path / "r")
     with pytest.raises(LogSchemaError, match="no such log"):
         read_log(tmp_path / "nothing")
+
+
+def test_a_row_cut_short_by_ctrl_c_is_left_out_not_every_row(tmp_path: Path) -> None:
+    """A KeyboardInterrupt inside append() leaves the last row half in the buffer's columns;
+    the flush at close keeps the whole rows before it (the columns used to go ragged, the
+    flush failed inside atexit and the buffered rows were lost from a log marked complete)."""
+    rec = RunRecorder(tmp_path / "r", flush_interval_s=1e9)
+    rows = [
+        {k: v for k, v in r.items() if not k.startswith(("core.", "timing."))} for r in _rows(3, 1)
+    ]
+    for r in rows:
+        rec.append(r)
+    first = next(iter(rec._buf.columns))
+    rec._buf.columns[first].append(rec._buf.columns[first][-1])  # what the interrupt leaves
+    rec.close()
+    log = read_log(tmp_path / "r")
+    assert log.complete and log.table.num_rows == 3
