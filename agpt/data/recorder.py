@@ -288,16 +288,21 @@ class RunRecorder:
         """Flush, compact the chunks into ``data.parquet``, mark the log complete (idempotent)."""
         if self._closed:
             return
+        done = False
         try:
             if self._episode >= 0 and "frames" not in self._episodes[-1]:
                 self.end_episode()
             self.flush()
             if self.compact_on_close:
                 self._compact()
+            done = True
         finally:
             self._closed = True
             _OPEN.discard(self)
-            self.meta["status"] = "complete"
+            # A flush or compaction that failed leaves the log "recording": the reader then
+            # says it is incomplete instead of a complete log that silently lacks rows.
+            if done:
+                self.meta["status"] = "complete"
             self._write_meta()
 
     def _compact(self, row_group_rows: int = 65536) -> None:

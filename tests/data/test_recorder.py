@@ -265,3 +265,19 @@ def test_a_row_cut_short_by_ctrl_c_is_left_out_not_every_row(tmp_path: Path) -> 
     rec.close()
     log = read_log(tmp_path / "r")
     assert log.complete and log.table.num_rows == 3
+
+
+def test_a_close_that_fails_does_not_mark_the_log_complete(tmp_path: Path) -> None:
+    rec = RunRecorder(tmp_path / "r", flush_interval_s=1e9)
+    for r in _rows(3, 2):
+        rec.append({k: v for k, v in r.items() if not k.startswith(("core.", "timing."))})
+
+    def disk_full() -> None:
+        raise OSError(28, "No space left on device")
+
+    rec._compact = disk_full  # type: ignore[method-assign]
+    with pytest.raises(OSError, match="No space left"):
+        rec.close()
+    log = read_log(tmp_path / "r")
+    assert not log.complete  # says so, instead of a complete log that lacks rows
+    assert log.table.num_rows == 3  # the flushed chunk is still there
