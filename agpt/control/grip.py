@@ -284,10 +284,6 @@ class GripLaw:
         self._may_relax = False
 
     def wall_gives(self) -> bool:
-        """Real-time. See :meth:`_wall_gives`."""
-        return self._wall_gives()
-
-    def _wall_gives(self) -> bool:
         """Real-time. The wall has shown ``knee_min_units`` of its own squeeze: a thin wall,
         whose limit load the fit must see before the grip gets there."""
         return self._x_max >= self.cfg.knee_min_units
@@ -299,7 +295,7 @@ class GripLaw:
         grip gets there (a 35 % step on a paperboard can is past its limit load)."""
         c = self.cfg
         want = min(want_n, self.cap_n, c.grip_max_n)
-        if self._wall_gives():
+        if self.wall_gives():
             want = min(want, max(self.force_n, self._proven_n))
         self.force_n = max(self.force_n, want)
 
@@ -360,7 +356,7 @@ class GripLaw:
         if still:
             self.transient_n *= 1.0 - c.period_s / c.transient_tau_s
         load_n = self.ratio_n_per_mm * shift_mm
-        if (still and self._knee_hold == 0) or not self._wall_gives():
+        if (still and self._knee_hold == 0) or not self.wall_gives():
             self._steady_load_n = load_n
         else:
             # On a wall that gives, while the object slides and for slip_blank_s after, the
@@ -378,7 +374,7 @@ class GripLaw:
         # Rate-limited: a slipping object throws the centroid about, and a wall's knee can only
         # be seen on a force that rises no faster than the compliance can be measured.
         up, down = c.grip_rise_n_s * c.period_s, c.grip_fall_n_s * c.period_s
-        if still and self._wall_gives() and self.force_n >= self._proven_n:
+        if still and self.wall_gives() and self.force_n >= self._proven_n:
             up = min(up, c.wall_rise_n_s * c.period_s)
         if want > self.force_n:
             self.force_n = min(want, self.force_n + up)

@@ -50,7 +50,9 @@ class SkinSlip:
     def reset(self) -> None:
         """Real-time. A new grasp: no slip going on (the calibration stays)."""
         self.stat = 0.0  # this tick's statistic (about 1 while still)
-        self.shear_stat = 0.0  # ... of the change left once each pad's scaling is taken out
+        # ... of the change left once each pad's scaling is taken out (only computed inside the
+        # blank, where it decides; 0 otherwise)
+        self.shear_stat = 0.0
         self.event = False  # a slip this tick
         self.continuing = False  # ... and it is the last one still going on
         self.reanchor = False  # this tick the skin is still again after a slip
@@ -95,20 +97,6 @@ class SkinSlip:
         np.square(delta_taxels, out=num)
         np.divide(num, den, out=num)
         self.stat = float(num.mean())
-        # A firmer press scales each pad's pattern; a slip moves it. What is left of the change
-        # once its projection on the pad's own pattern is removed is what a press cannot give.
-        if taxels is not self._t_src:
-            self._t_src, self._t_pads = taxels, [taxels[sl] for sl in self._pads]
-        if delta_taxels is not self._d_src:
-            self._d_src, self._d_pads = delta_taxels, [delta_taxels[sl] for sl in self._pads]
-        res = self._res
-        for t, d, r in zip(self._t_pads, self._d_pads, self._res_pads, strict=True):
-            tt = float(np.dot(t, t))
-            np.multiply(t, float(np.dot(d, t)) / tt if tt > 0.0 else 0.0, out=r)
-            np.subtract(d, r, out=r)
-        np.square(res, out=res)
-        np.divide(res, den, out=res)
-        self.shear_stat = float(res.mean())
         step = abs(grip_force_n - self._force_n) / max(self._force_n, 0.1)
         if step > 0.05:
             self._force_n = grip_force_n
@@ -116,10 +104,13 @@ class SkinSlip:
             self._own_stat = 4.0 * (step / max(cfg.slip_rel_noise, 1e-6)) ** 2
         bar = cfg.slip_stat
         moved = False
+        self.shear_stat = 0.0
         if self._blank > 0:
             self._blank -= 1
             bar = max(bar, self._own_stat)
-            moved = shear_ok and 0.0 < cfg.slip_shear_stat < self.shear_stat
+            if shear_ok and cfg.slip_shear_stat > 0.0 and self.stat <= bar:
+                self.shear_stat = self._shear(taxels, delta_taxels)
+                moved = self.shear_stat > cfg.slip_shear_stat
         if self.stat > bar or moved:
             self.event = True
             self._latch = cfg.unstable_ticks
@@ -140,6 +131,23 @@ class SkinSlip:
             self._latch -= 1
             return True
         return False
+
+    def _shear(self, taxels: F64, delta_taxels: F64) -> float:
+        """Real-time. The statistic of what is left of each pad's change once its projection on
+        the pad's own pattern is removed: a firmer press scales the pattern, a slip moves it.
+        Uses this tick's denominator (``_den``)."""
+        if taxels is not self._t_src:
+            self._t_src, self._t_pads = taxels, [taxels[sl] for sl in self._pads]
+        if delta_taxels is not self._d_src:
+            self._d_src, self._d_pads = delta_taxels, [delta_taxels[sl] for sl in self._pads]
+        res = self._res
+        for t, d, r in zip(self._t_pads, self._d_pads, self._res_pads, strict=True):
+            tt = float(np.dot(t, t))
+            np.multiply(t, float(np.dot(d, t)) / tt if tt > 0.0 else 0.0, out=r)
+            np.subtract(d, r, out=r)
+        np.square(res, out=res)
+        np.divide(res, self._den, out=res)
+        return float(res.mean())
 
     def severity(self) -> float:
         """Real-time. How much harder than the ordinary step this slip asks for: the square
