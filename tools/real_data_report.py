@@ -348,7 +348,8 @@ def main() -> int:
         "all five outer folds; it is gone. The `average` way of combining is not blind: it was "
         "added after the winner and the stack had been seen behind the forest on all five "
         "outer folds of this partition and of the three below (pooled, averaged over the four "
-        "partitions: -0.0044 from the forest before it), so the folds 4, 5 figure is no "
+        "partitions: -0.0044 from the forest before it, in this report as it stood then: "
+        "`git show b2f547e^:docs/training/real_data.md`), so the folds 4, 5 figure is no "
         "longer an unseen one for that choice.",
         "",
         "## Model selection is opt-in",
@@ -376,8 +377,9 @@ def main() -> int:
         "combining is itself cross-validated over the inner folds: a stack fitted and judged "
         "on the same out-of-fold scores is optimistic, and the average has no weights to fit. "
         "The average joined the choice because, on other random partitions of the objects "
-        "(below), the winner and the stack fell up to 0.012 behind the forest (-0.0044 "
-        "averaged over the four partitions): the inner ranking of near-equal candidates is "
+        "(below; without the average: `git show b2f547e^:docs/training/real_data.md`), the "
+        "winner and the stack fell up to 0.012 behind the forest (-0.0044 averaged over the "
+        "four partitions): the inner ranking of near-equal candidates is "
         "mostly which objects shared a fold. On the simulated "
         "sets (nine training objects) the stack lowered the held-out AUC and auto takes the "
         "single best (docs/training/sim_selection.md). The Platt step maps each training "
