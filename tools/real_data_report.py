@@ -110,7 +110,12 @@ ABLATION: tuple[tuple[str, str, dict[str, Any]], ...] = (
     ("single best candidate, calibrated", "grid", {"combine": "best"}),
     ("single best candidate, uncalibrated", "grid", {"combine": "best", "calibrate": False}),
     ("always the stack", "grid", {"combine": "stack"}),
-    ("always the average", "grid", {"combine": "average"}),
+    ("the average, Platt-scaled", "grid", {"calibrate_average": True}),
+    (
+        "combine auto (stack, best or average by the inner check), Platt-scaled",
+        "grid",
+        {"combine": "auto", "calibrate_average": True},
+    ),
     ("stacked, no Platt step", "grid", {"combine": "stack", "calibrate": False}),
     ("compression none only", "grid", {"compressions": ("none",)}),
     ("compression quantile only", "grid", {"compressions": ("quantile",)}),
@@ -177,6 +182,7 @@ def main() -> int:
     from agpt.learning.export import data_hash
     from agpt.learning.stability import SelectGrid, StabilityEstimator
     from agpt.learning.table import (
+        TABLE_GRID,
         auc,
         cross_validate,
         estimator_method,
@@ -219,7 +225,7 @@ def main() -> int:
         for label, kind, change in ABLATION:
             kw = dict(settings)
             if kind == "grid":
-                kw["select_grid"] = SelectGrid(**change)
+                kw["select_grid"] = SelectGrid(**{**TABLE_GRID, **change})
             else:
                 kw.update(change)
             e = cross_validate(label, estimator_method(**kw), X, y, g, folds)
@@ -281,7 +287,8 @@ def main() -> int:
 
     shipped_row = evals[0]
     ab_rows = [
-        f"| shipped: combine auto over the default candidate space ({sel['combine']}, "
+        f"| shipped: the {sel['combine']} over the default candidate space "
+        f"({'Platt-scaled' if sel['calibrated'] else 'not Platt-scaled'}, "
         f"{len(shipped.members_)} members, on all rows) | "
         f"**{shipped_e['auc']:.4f}** | {shipped_e['mean_fold_auc']:.4f} | "
         f"{blind_auc[shipped_row.name]:.4f} | {shipped_e['accuracy']:.3f} | "
@@ -332,8 +339,8 @@ def main() -> int:
             else []
         ),
         "Every figure is nested: each outer training fold runs the whole model selection "
-        "(grouped inner cross-validation over its own objects, the stacking weights, the "
-        "calibration and the threshold) and the held-out objects are scored once. The candidate "
+        "(grouped inner cross-validation over its own objects, the combining, the threshold) "
+        "and the held-out objects are scored once. The candidate "
         "space is the estimator's default (`agpt.learning.stability.SelectGrid`), the same one "
         "`agpt-train` uses on simulated data; it was designed by inner cross-validation among "
         "the objects of outer folds "
@@ -345,12 +352,15 @@ def main() -> int:
         + ") were not looked at until it was fixed: on them alone (pooled over their rows) "
         + ", ".join(f"{k} {v:.4f}" for k, v in blind_auc.items())
         + ". The earlier grid of this report (reg_covar 1 or 3) had been settled by looking at "
-        "all five outer folds; it is gone. The `average` way of combining is not blind: it was "
-        "added after the winner and the stack had been seen behind the forest on all five "
-        "outer folds of this partition and of the three below (pooled, averaged over the four "
-        "partitions: -0.0044 from the forest before it, in this report as it stood then: "
-        "`git show b2f547e^:docs/training/real_data.md`), so the folds 4, 5 figure is no "
-        "longer an unseen one for that choice.",
+        "all five outer folds; it is gone. How a table's candidates are combined is not blind "
+        "either: the `average` way was added after the winner and the stack had been seen "
+        "behind the forest on all five outer folds of this partition and of the three below "
+        "(pooled, averaged over the four partitions: -0.0044 from the forest, `git show "
+        "b2f547e^:docs/training/real_data.md`), and a table's default became the average "
+        "without its Platt step (`agpt.learning.table.TABLE_GRID`) after the choice among the "
+        "ways, Platt-scaled, had been seen at -0.0011 from the forest over the four (`git show "
+        "3a5ed06:docs/training/real_data.md`). So the folds 4, 5 figure is no longer an unseen "
+        "one for those choices.",
         "",
         "## Model selection is opt-in",
         "",
@@ -372,19 +382,23 @@ def main() -> int:
         "",
         "* **stacking, averaging and calibration**: one winner of a noisy inner selection, a "
         "non-negative logistic stack of the candidates' out-of-fold scores, or the "
-        "equal-weight average of the best candidate of each of the 8 best transforms. "
-        "`combine = auto` (the default) takes whichever of the three scores highest when the "
-        "combining is itself cross-validated over the inner folds: a stack fitted and judged "
-        "on the same out-of-fold scores is optimistic, and the average has no weights to fit. "
-        "The average joined the choice because, on other random partitions of the objects "
-        "(below; without the average: `git show b2f547e^:docs/training/real_data.md`), the "
-        "winner and the stack fell up to 0.012 behind the forest (-0.0044 averaged over the "
-        "four partitions): the inner ranking of near-equal candidates is "
-        "mostly which objects shared a fold. On the simulated "
-        "sets (nine training objects) the stack lowered the held-out AUC and auto takes the "
-        "single best (docs/training/sim_selection.md). The Platt step maps each training "
-        "set's model to a log-odds of stable, so models selected on different folds share a "
-        "scale (what the pooled ROC ranks across folds).",
+        "equal-weight average of the best candidate of each of the 8 best transforms. A table "
+        "gets the average (`TABLE_GRID`); `combine = auto`, the estimator's default and what "
+        "the simulated sets use, takes whichever of the three scores highest when the "
+        "combining is itself cross-validated over the inner folds. On this table that choice "
+        "follows which objects shared an inner fold (on other random partitions the winner "
+        "and the stack fell up to 0.012 behind the forest: `git show "
+        "b2f547e^:docs/training/real_data.md`), and the average has no weights to fit. The "
+        "average is not Platt-scaled: its members are standardised and equally weighted, so "
+        "its scale is fixed by construction and its zero is the mixtures' own (equal "
+        "likelihoods). A Platt slope and intercept, fitted on each training set's out-of-fold "
+        "scores, differ from one outer fold to the next: they leave each fold's ranking as it "
+        "is (the mean of folds) and cost the pooled ROC, which ranks the five folds' models on "
+        "one axis (the row 'the average, Platt-scaled'). The single best needs the step (the "
+        "scale of its raw log-likelihood ratio depends on the candidate chosen) and the stack "
+        "is a logistic fit already. On the simulated sets (nine training objects) the stack "
+        "lowered the held-out AUC and auto takes the single best "
+        "(docs/training/sim_selection.md).",
         "* **compression**: `quantile` Gaussianises each electrode through 50 knots of its "
         "training values; `woe` maps each electrode to the log-odds of stable among the "
         "training rows nearest to each of 6 quantile knots (prior 2 per class and knot), a "

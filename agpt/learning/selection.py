@@ -60,7 +60,8 @@ class SelectGrid:
     an uncalibrated single best is not penalised for its folds' different scales. With
     ``calibrate`` the combined score is mapped to a log-odds of stable
     by a logistic fit on the same out-of-fold scores (Platt): each training set's selection
-    ends on one scale."""
+    ends on one scale. The average only with ``calibrate_average``: its scale is fixed by its
+    construction already (a table's default leaves it off, ``agpt.learning.table.TABLE_GRID``)."""
 
     compressions: tuple[str, ...] = ("none", "quantile", "woe")
     projections: tuple[tuple[str, int], ...] = (
@@ -84,6 +85,13 @@ class SelectGrid:
     #: L2 penalty on the stacking weights (per row of the mean log-loss; scores standardised).
     stack_penalty: float = 1e-2
     calibrate: bool = True
+    #: The average is Platt-scaled too (with ``calibrate``). Off: its members are standardised
+    #: and equally weighted, so its scale is fixed by construction and its zero is the
+    #: mixtures' own (equal likelihoods); a slope and an intercept fitted on each training
+    #: set's out-of-fold scores only put that set's noise between models fitted on different
+    #: sets (docs/training/real_data.md). Off only with ``combine="average"``: with ``auto``,
+    #: models of one training set and another could then end on different scales.
+    calibrate_average: bool = True
 
 
 def candidate_transforms(est: Any, d: int) -> list[tuple[str, str, int]]:
@@ -217,6 +225,9 @@ def select(est: Any, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None) ->
     pairs = [(m, how) for m in modes for how in hows if any(mm == m for _, mm in oof)]
     cands = {m: [st for (st, mm) in oof if mm == m] for m in modes}
 
+    def platt(how: str, calibrate: bool) -> bool:
+        return calibrate and (how != "average" or grid.calibrate_average)
+
     def combined(
         m: str, how: str, rows: np.ndarray | None = None, calibrate: bool = grid.calibrate
     ) -> dict[str, Any]:
@@ -227,7 +238,7 @@ def select(est: Any, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None) ->
             how=how,
             max_members=grid.max_members,
             penalty=grid.stack_penalty,
-            calibrate=calibrate,
+            calibrate=platt(how, calibrate),
             keys=[st.transform() for st in cands[m]],
         )
 
@@ -285,7 +296,7 @@ def select(est: Any, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None) ->
         "bias": combo["bias"],
         "combine": how,
         "combine_cv_auc": {f"{m} {h}": v for (m, h), v in honest.items()},
-        "calibrated": grid.calibrate,
+        "calibrated": platt(how, grid.calibrate),
         "mode": mode,
         "cv_auc": combo["cv_auc"],
         # In-sample (combined and judged on the same scores), for the chosen way; the figures

@@ -26,6 +26,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agpt.learning.table_eval import (
+    TABLE_GRID,
     Evaluation,
     Method,
     Table,
@@ -42,6 +43,7 @@ from agpt.learning.table_eval import (
 from agpt.learning.table_report import write_report
 
 __all__ = [
+    "TABLE_GRID",
     "Evaluation",
     "Method",
     "Table",

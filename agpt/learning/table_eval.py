@@ -138,16 +138,28 @@ def svm_method() -> Method:
     return fit
 
 
+#: How a table's selection combines its candidates (``SelectGrid`` fields): the equal-weight
+#: average of the best candidate of each of the best transforms, not Platt-scaled. On the BioTac
+#: table the cross-validated choice among the ways was mostly which objects shared an inner
+#: fold, and the Platt step's slope and intercept, fitted on each training set's out-of-fold
+#: scores, put models of different training sets on different scales (docs/training/
+#: real_data.md, "What each choice does to the AUC").
+TABLE_GRID: dict[str, Any] = {"combine": "average", "calibrate_average": False}
+
+
 def shipped_settings(
     n_features: int, seed: int = 0, pressure_columns: Sequence[int] = ()
 ) -> dict[str, Any]:
     """The estimator a table gets: model selection on the estimator's default candidate space
     (:class:`agpt.learning.stability.SelectGrid`; log1p too when ``pressure_columns`` name
-    heavy-tailed pressures), stacked and calibrated, k-means++ seeding."""
+    heavy-tailed pressures), combined as :data:`TABLE_GRID` says, k-means++ seeding."""
+    from agpt.learning.stability import SelectGrid
+
     return {
         "mode": "auto",
         "select": True,
         "init_params": "k-means++",
         "compress_columns": tuple(pressure_columns),
         "random_state": seed,
+        "select_grid": SelectGrid(**TABLE_GRID),
     }

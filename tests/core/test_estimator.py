@@ -308,6 +308,40 @@ def test_auto_combine_picks_the_cross_validated_best_way_and_mode() -> None:
         )
 
 
+def test_average_without_platt_keeps_the_mixtures_zero_and_the_ranking() -> None:
+    """A table's way (agpt.learning.table.TABLE_GRID): the average, not Platt-scaled. The
+    members and their ranking are those of the Platt-scaled average; the score is their equal
+    weight sum of standardised scores, with no intercept."""
+    from agpt.learning.table import TABLE_GRID, shipped_settings
+
+    assert TABLE_GRID == {"combine": "average", "calibrate_average": False}
+    grid = shipped_settings(6)["select_grid"]
+    assert grid.combine == "average" and not grid.calibrate_average and grid.calibrate
+    X, y, groups = _data(6, n=400)
+    fits = {
+        cal: StabilityEstimator(
+            mode="ratio",
+            select=True,
+            select_folds=3,
+            select_grid=_small_grid(combine="average", calibrate_average=cal),
+            select_seconds=1e9,
+        ).fit(X, y, groups=groups)
+        for cal in (True, False)
+    }
+    raw, platt = fits[False], fits[True]
+    assert raw.selection_["calibrated"] is False and platt.selection_["calibrated"] is True
+    labels = [[m["label"] for m in f.selection_["members"]] for f in (raw, platt)]
+    assert labels[0] == labels[1] and len(labels[0]) > 1
+    assert raw.bias_ == 0.0 and platt.bias_ != 0.0
+    assert all(m.weight > 0 for m in raw.members_)
+    # Platt is a positive affine map of the same sum: the same order of the grasps.
+    a, b = np.polyfit(raw.score(X), platt.score(X), 1)
+    assert a > 0
+    np.testing.assert_allclose(platt.score(X), a * raw.score(X) + b, rtol=1e-9, atol=1e-9)
+    # The threshold is chosen on the scores as they are.
+    assert raw.threshold == pytest.approx(raw.threshold_choice_.threshold)
+
+
 def test_calibrated_selection_scores_are_log_odds() -> None:
     """The combined score is mapped to a log-odds of stable on the out-of-fold scores: about as
     many grasps above 0 as are stable, and a threshold near 0."""
