@@ -107,16 +107,25 @@ DEV_FOLDS = (0, 1, 2)
 
 #: The ablation: the shipped estimator with one choice changed (SelectGrid fields, or mode).
 ABLATION: tuple[tuple[str, str, dict[str, Any]], ...] = (
-    ("single best candidate, calibrated", "grid", {"combine": "best"}),
-    ("single best candidate, uncalibrated", "grid", {"combine": "best", "calibrate": False}),
-    ("always the stack", "grid", {"combine": "stack"}),
+    # calibrate_average (a table's is off) only applies to the average, and only it may turn it off.
+    ("single best candidate, calibrated", "grid", {"combine": "best", "calibrate_average": True}),
+    (
+        "single best candidate, uncalibrated",
+        "grid",
+        {"combine": "best", "calibrate": False, "calibrate_average": True},
+    ),
+    ("always the stack", "grid", {"combine": "stack", "calibrate_average": True}),
     ("the average, Platt-scaled", "grid", {"calibrate_average": True}),
     (
         "combine auto (stack, best or average by the inner check), Platt-scaled",
         "grid",
         {"combine": "auto", "calibrate_average": True},
     ),
-    ("stacked, no Platt step", "grid", {"combine": "stack", "calibrate": False}),
+    (
+        "stacked, no Platt step",
+        "grid",
+        {"combine": "stack", "calibrate": False, "calibrate_average": True},
+    ),
     ("compression none only", "grid", {"compressions": ("none",)}),
     ("compression quantile only", "grid", {"compressions": ("quantile",)}),
     ("compression woe only", "grid", {"compressions": ("woe",)}),

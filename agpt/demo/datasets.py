@@ -22,6 +22,7 @@ import hashlib
 import json
 import multiprocessing as mp
 import os
+import signal
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
@@ -95,11 +96,32 @@ def _results(
         for s in specs:
             yield _run_one(s)
         return
-    # fork is cheapest (MuJoCo and the catalog are already imported); results come back in
-    # protocol order (imap), so the output does not depend on scheduling.
+    yield from ordered_pool_map(_run_one, specs, workers)
+
+
+def _worker_init() -> None:
+    # A forked worker inherits the parent's signal handlers: one that only sets a flag (a rig's,
+    # a Ray driver's) would keep it alive through the pool's SIGTERM, and the join waited for
+    # ever (seen in the test suite).
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def ordered_pool_map(fn: Callable[[Any], Any], items: Sequence[Any], workers: int) -> Iterator[Any]:
+    """fn over items in ``workers`` forked processes (spawned where fork is not offered), the
+    results in the items' order (imap), so the output does not depend on scheduling; fork is
+    cheapest (MuJoCo and the catalog are already imported). Once every result is in, the
+    workers are let go and joined (close, not terminate); a consumer that stops early or an
+    error terminates them."""
     ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-    with ctx.Pool(workers) as pool:
-        yield from pool.imap(_run_one, specs, chunksize=2)
+    pool = ctx.Pool(workers, initializer=_worker_init)
+    try:
+        yield from pool.imap(fn, items, chunksize=2)
+        pool.close()
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
 
 
 def build_datasets(

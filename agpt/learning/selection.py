@@ -131,6 +131,11 @@ def select(est: Any, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None) ->
         raise ValueError(
             f"select_grid.combine={grid.combine!r}: expected 'auto', 'stack', 'best' or 'average'"
         )
+    if not grid.calibrate_average and grid.combine != "average":
+        raise ValueError(
+            f"select_grid.calibrate_average=False needs combine='average', not "
+            f"{grid.combine!r}: models whose ways differ would end on different scales"
+        )
     if est.select_metric not in ("pooled", "mean_fold"):
         raise ValueError(f"select_metric={est.select_metric!r}: expected pooled or mean_fold")
     n_folds = est.select_folds

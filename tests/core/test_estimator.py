@@ -340,6 +340,10 @@ def test_average_without_platt_keeps_the_mixtures_zero_and_the_ranking() -> None
     np.testing.assert_allclose(platt.score(X), a * raw.score(X) + b, rtol=1e-9, atol=1e-9)
     # The threshold is chosen on the scores as they are.
     assert raw.threshold == pytest.approx(raw.threshold_choice_.threshold)
+    with pytest.raises(ValueError, match=r"calibrate_average=False needs combine='average'"):
+        StabilityEstimator(
+            select=True, select_grid=_small_grid(combine="auto", calibrate_average=False)
+        ).fit(X, y, groups=groups)
 
 
 def test_calibrated_selection_scores_are_log_odds() -> None:

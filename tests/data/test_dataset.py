@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -118,3 +120,22 @@ def test_committed_sample_reads() -> None:
     assert card["protocol"]["n_trials"] == 6
     size = sum(f.stat().st_size for f in SAMPLE.rglob("*") if f.is_file())
     assert size < 1_000_000
+
+
+def test_protocol_pool_ends_although_the_parent_keeps_sigterm() -> None:
+    """The protocol's forked workers are let go once every result is in, and a consumer that
+    stops early terminates them, even when the parent process catches SIGTERM and carries on (a
+    Ray driver or a rig does): its handler reaches the forked workers too. The pool's terminate
+    once hung the suite's join for ever that way."""
+    code = (
+        "import signal; signal.signal(signal.SIGTERM, lambda *a: None)\n"
+        "from agpt.demo.datasets import ordered_pool_map\n"
+        "print(list(ordered_pool_map(abs, [-3, -1, -2, -5, -4], 2)))\n"
+        "g = ordered_pool_map(abs, list(range(-50, 0)), 2)\n"
+        "print(next(g)); g.close(); print('closed')\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split("\n")[:3] == ["[3, 1, 2, 5, 4]", "50", "closed"]
