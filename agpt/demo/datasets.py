@@ -100,9 +100,9 @@ def _results(
 
 
 def _worker_init() -> None:
-    # A forked worker inherits the parent's signal handlers: one that only sets a flag (a rig's,
-    # a Ray driver's) would keep it alive through the pool's SIGTERM, and the join waited for
-    # ever (seen in the test suite).
+    # A forked worker inherits the parent's signal handlers (a rig's only sets a flag; the test
+    # suite's process carries Ray's by the time it builds sets): a worker once outlived the
+    # pool's SIGTERM there and the join waited for ever. The default handler ends it.
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 

@@ -1,8 +1,9 @@
-"""C++ MLP and attention policy against the PyTorch reference modules (f32, 1e-5), and the
-streaming step against the whole-window forward."""
+"""C++ MLP and attention policy against the PyTorch reference modules (f32, 1e-5; the MLP also
+against its float64 twin), and the streaming step against the whole-window forward."""
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import numpy as np
@@ -50,11 +51,17 @@ def test_mlp_matches_torch(tmp_path: Path, activation: str, skip: int) -> None:
     x = np.random.default_rng(0).uniform(0, 300, size=(64, 33)).astype(np.float32)
     with torch.no_grad():
         expected = net(torch.from_numpy(x)).numpy()
+        exact = copy.deepcopy(net).double()(torch.from_numpy(x).double()).numpy()
     got = np.stack([core.predict(row) for row in x])
-    _close(got, expected)
+    # Both are float32 with their own summation order (SIMD blocking, FMA): each is held to the
+    # float64 reference within TOL, so the two differ by up to twice that (PyTorch's own float32
+    # error here is up to 1e-5 on an AMD EPYC; the core's up to 8e-6).
+    _close(got, exact)
+    _close(expected, exact)
+    _close(got, expected, 2 * TOL)
     out = np.zeros(2, np.float32)
     core.predict_into(x[0], out)
-    _close(out, expected[0])
+    _close(out, exact[0])
 
 
 CONFIGS = [
