@@ -312,9 +312,8 @@ def test_average_without_platt_keeps_the_mixtures_zero_and_the_ranking() -> None
     """A table's way (agpt.learning.table.TABLE_GRID): the average, not Platt-scaled. The
     members and their ranking are those of the Platt-scaled average; the score is their equal
     weight sum of standardised scores, with no intercept."""
-    from agpt.learning.table import TABLE_GRID, shipped_settings
+    from agpt.learning.table import shipped_settings
 
-    assert TABLE_GRID == {"combine": "average", "calibrate_average": False}
     grid = shipped_settings(6)["select_grid"]
     assert grid.combine == "average" and not grid.calibrate_average and grid.calibrate
     X, y, groups = _data(6, n=400)
@@ -338,8 +337,8 @@ def test_average_without_platt_keeps_the_mixtures_zero_and_the_ranking() -> None
     a, b = np.polyfit(raw.score(X), platt.score(X), 1)
     assert a > 0
     np.testing.assert_allclose(platt.score(X), a * raw.score(X) + b, rtol=1e-9, atol=1e-9)
-    # The threshold is chosen on the scores as they are.
-    assert raw.threshold == pytest.approx(raw.threshold_choice_.threshold)
+    # Each threshold is the Youden point of its own out-of-fold scores: the same cut.
+    assert platt.threshold == pytest.approx(a * raw.threshold + b, abs=1e-9)
     with pytest.raises(ValueError, match=r"calibrate_average=False needs combine='average'"):
         StabilityEstimator(
             select=True, select_grid=_small_grid(combine="auto", calibrate_average=False)

@@ -54,8 +54,8 @@ def test_mlp_matches_torch(tmp_path: Path, activation: str, skip: int) -> None:
         exact = copy.deepcopy(net).double()(torch.from_numpy(x).double()).numpy()
     got = np.stack([core.predict(row) for row in x])
     # Both are float32 with their own summation order (SIMD blocking, FMA): each is held to the
-    # float64 reference within TOL, so the two differ by up to twice that (PyTorch's own float32
-    # error here is up to 1e-5 on an AMD EPYC; the core's up to 8e-6).
+    # float64 reference within TOL, so the two may differ by up to twice that (on an AMD EPYC
+    # they differed by more than TOL, each within it).
     _close(got, exact)
     _close(expected, exact)
     _close(got, expected, 2 * TOL)

@@ -123,14 +123,16 @@ def test_committed_sample_reads() -> None:
 
 
 def test_protocol_pool_ends_although_the_parent_keeps_sigterm() -> None:
-    """The protocol's forked workers are let go once every result is in, and a consumer that
-    stops early terminates them, even when the parent process catches SIGTERM and carries on (a
-    Ray driver or a rig does): its handler reaches the forked workers too. The pool's terminate
-    once hung the suite's join for ever that way."""
+    """The parent catches SIGTERM and carries on (a Ray driver or a rig does), and forked
+    workers inherit that handler: the protocol's workers put SIGTERM back to the default, the
+    pool returns the results in order and ends, and a consumer that stops early terminates it.
+    (The suite once hung in the pool's join after its terminate; that race is not reproduced
+    here, the workers' handler is what is checked.)"""
     code = (
         "import signal; signal.signal(signal.SIGTERM, lambda *a: None)\n"
         "from agpt.demo.datasets import ordered_pool_map\n"
         "print(list(ordered_pool_map(abs, [-3, -1, -2, -5, -4], 2)))\n"
+        "print(set(ordered_pool_map(signal.getsignal, [signal.SIGTERM] * 4, 2)))\n"
         "g = ordered_pool_map(abs, list(range(-50, 0)), 2)\n"
         "print(next(g)); g.close(); print('closed')\n"
     )
@@ -138,4 +140,9 @@ def test_protocol_pool_ends_although_the_parent_keeps_sigterm() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False
     )
     assert out.returncode == 0, out.stderr
-    assert out.stdout.split("\n")[:3] == ["[3, 1, 2, 5, 4]", "50", "closed"]
+    assert out.stdout.split("\n")[:4] == [
+        "[3, 1, 2, 5, 4]",
+        "{<Handlers.SIG_DFL: 0>}",
+        "50",
+        "closed",
+    ]
