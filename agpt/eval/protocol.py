@@ -237,7 +237,7 @@ def _run_controller(
 
 # -- the scripted expert -------------------------------------------------------------------------
 def _run_expert(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
-    from agpt.demo.expert import ScriptedExpert
+    from agpt.demo.expert import OperatorConfig, ScriptedExpert
     from agpt.sim.lift import LiftProgram
     from agpt.sim.world import SimWorld
 
@@ -245,6 +245,8 @@ def _run_expert(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
     world = SimWorld(spec.obj, seed=spec.seed, approach_mm=0.0)
     world.connect()
     config = BY_NAME[spec.controller].operator
+    if spec.operator_config:
+        config = replace(config or OperatorConfig(), **dict(spec.operator_config))
     op = ScriptedExpert(spec.obj, seed=spec.seed, config=config, frame_dt_s=world.frame_dt_s)
     n_max = int(spec.max_duration_s / world.frame_dt_s) + 2
     cols = {

@@ -49,6 +49,9 @@ class RunSpec:
     #: he-AGPT only: ControllerConfig fields changed from their defaults (``agpt-eval run --set``),
     #: as (name, value) pairs; the baselines keep their fixed definitions.
     he_agpt_config: tuple[tuple[str, Any], ...] = ()
+    #: Scripted-expert runs only: OperatorConfig fields changed from the entry's operator, as
+    #: (name, value) pairs (tools/reaction_bound.py: the truth bound with a reaction delay).
+    operator_config: tuple[tuple[str, Any], ...] = ()
 
     @property
     def pour(self) -> bool:

@@ -174,6 +174,22 @@ def test_the_truth_bound_runs_the_expert_without_its_human_limits() -> None:
     assert r["expert_delay_s"] == 0.0 and TRUTH_BOUND.margin == (1.1, 1.1)
 
 
+def test_operator_config_changes_the_experts_operator() -> None:
+    """tools/reaction_bound.py's lever: the truth bound with a reaction delay and a margin of
+    its own. The delay is the one the run reports, and the held grip follows the margin."""
+    obj = load_builtin_objects("test")["ink"]
+    case = next(c for c in CASES if c.name == "pull_ramp_0.5w")
+    base = suite_spec(case, obj, "truth_bound", 0)
+    firm = dataclasses.replace(
+        base, operator_config=(("reaction_delay_s", (0.05, 0.05)), ("margin", (2.0, 2.0)))
+    )
+    r0, r1 = run_spec(base), run_spec(firm)
+    assert r0["expert_delay_s"] == 0.0 and r1["expert_delay_s"] == 0.05
+    assert r1["mean_force_ratio"] > 1.5 * r0["mean_force_ratio"]
+    with pytest.raises(TypeError, match="no_such_field"):
+        run_spec(dataclasses.replace(base, operator_config=(("no_such_field", 1.0),)))
+
+
 def test_set_changes_he_agpt_config_only_and_is_validated() -> None:
     from agpt.eval.slip_servo import SlipServoParams
 
