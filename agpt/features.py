@@ -12,6 +12,14 @@ Per tick, from the raw tactile counts, the measured opening theta (device units)
 
 with n taxels of the pad profile (our 4 x 4 pads: 32, so 40, 66 and 33).
 
+A layout with the skin's change (``Layout.of(pad, skin_change=True)``,
+:data:`agpt.layout.LAYOUT_SKIN`) appends two features to X: ``skin_change`` = log1p(mean over
+the taxels of dS^2 / (SKIN_VAR0 + (SKIN_REL_NOISE * S)^2)) -- the controller's slip statistic
+(:class:`agpt.control.slip.SkinSlip`) with a fixed readout variance, so that training and
+runtime compute the same number -- and ``skin_change_max4``, its largest value over the last
+SKIN_WINDOW ticks (this one included): a sliding object shakes the skin most ticks, not every
+one.
+
 Normalisation is not done here: its statistics live in each model file and the C++ core applies
 them, so training and runtime cannot disagree. Layouts: :mod:`agpt.layout` (one per pad
 profile; the default is the shipped models' ``LAYOUT``).
@@ -23,6 +31,8 @@ training uses; a test checks the two agree tick for tick.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import numpy.typing as npt
 
@@ -33,6 +43,12 @@ F64 = npt.NDArray[np.float64]
 F32 = npt.NDArray[np.float32]
 
 N_POSE = 7
+#: The skin's change feature: a still loaded taxel varies by this fraction of its reading ...
+SKIN_REL_NOISE = 0.02
+#: ... over a readout variance of one calibrated count squared ...
+SKIN_VAR0 = 1.0
+#: ... and the window of its running maximum (the state machine's debounce, unstable_ticks).
+SKIN_WINDOW = 4
 
 
 class FeaturePipeline:
@@ -48,7 +64,7 @@ class FeaturePipeline:
         self.grasp_x = np.zeros(len(layout.initial_grasp_features), dtype=np.float32)
         # Views into the outputs, made once (slicing per tick would create objects).
         self._stab_s = self.stability_x[:n]
-        self._stab_pose = self.stability_x[n + 1 :]
+        self._stab_pose = self.stability_x[n + 1 : n + 1 + N_POSE]
         self._pol_ds = self.policy_x[:n]
         self._pol_s = self.policy_x[n : 2 * n]
         self._grasp_s = self.grasp_x[:n]
@@ -57,6 +73,12 @@ class FeaturePipeline:
         self._ds = np.zeros(n)
         self._theta_prev = 0.0
         self._first = True
+        # The skin's change (layouts that carry it): scratch buffers and the running window.
+        self._skin = layout.skin_change
+        self._sk_num = np.zeros(n)
+        self._sk_den = np.zeros(n)
+        self._sk_hist = np.zeros(SKIN_WINDOW)
+        self._sk_i = 0
 
     def set_calibration(self, calibration: Calibration) -> None:
         """Use a new calibration (e.g. taken at start-up); the next tick restarts the deltas."""
@@ -83,6 +105,8 @@ class FeaturePipeline:
             self._ds.fill(0.0)
             dtheta = 0.0
             self._first = False
+            self._sk_hist.fill(0.0)  # the window starts with the episode, as offline
+            self._sk_i = 0
         else:
             np.subtract(s, self._s_prev, out=self._ds)
             dtheta = theta - self._theta_prev
@@ -98,6 +122,18 @@ class FeaturePipeline:
         self.policy_x[2 * n + 1] = dtheta
         np.copyto(self._grasp_s, s)
         self.grasp_x[n] = theta
+        if self._skin:
+            den, num = self._sk_den, self._sk_num
+            np.multiply(s, SKIN_REL_NOISE, out=den)
+            np.square(den, out=den)
+            den += SKIN_VAR0
+            np.square(self._ds, out=num)
+            np.divide(num, den, out=num)
+            v = math.log1p(float(num.mean()))
+            self._sk_hist[self._sk_i] = v
+            self._sk_i = (self._sk_i + 1) % SKIN_WINDOW
+            self.stability_x[n + 1 + N_POSE] = v
+            self.stability_x[n + 2 + N_POSE] = float(self._sk_hist.max())
 
     @property
     def taxels(self) -> F64:
@@ -117,7 +153,8 @@ def features_from_log(
     layout: Layout = LAYOUT,
 ) -> tuple[F64, F32, F32]:
     """Offline: one episode's (stability X [n, 40], adaptation x [n, 66], grasp input [n, 33])
-    on our pads; in general [n, t + 8], [n, 2t + 2], [n, t + 1] for t taxels of ``layout``.
+    on our pads; in general [n, t + 8], [n, 2t + 2], [n, t + 1] for t taxels of ``layout``
+    (X [n, t + 10] with the skin's change).
 
     ``counts`` [n, t], ``opening`` [n], ``pose`` [n, 7]; rows in tick order, one episode (the
     deltas start from zero at row 0, as :meth:`FeaturePipeline.update` after ``reset``)."""
@@ -138,6 +175,12 @@ def features_from_log(
     dtheta = np.zeros(n)
     dtheta[1:] = theta[1:] - theta[:-1]
     stab = np.hstack([s, theta[:, None], p])
+    if layout.skin_change:
+        v = np.log1p(np.mean(ds**2 / (SKIN_VAR0 + (SKIN_REL_NOISE * s) ** 2), axis=1))
+        vmax = v.copy()
+        for lag in range(1, SKIN_WINDOW):  # the running maximum, within the episode
+            np.maximum(vmax[lag:], v[:-lag], out=vmax[lag:])
+        stab = np.hstack([stab, v[:, None], vmax[:, None]])
     pol = np.hstack([ds, s, theta[:, None], dtheta[:, None]]).astype(np.float32)
     grasp = np.hstack([s, theta[:, None]]).astype(np.float32)
     return stab, pol, grasp

@@ -18,6 +18,11 @@ from agpt.profiles import PAD_4X4, PadProfile
 
 #: The arm pose P: position (m), then the unit quaternion (w, x, y, z).
 POSE: tuple[str, ...] = ("P.x", "P.y", "P.z", "P.qw", "P.qx", "P.qy", "P.qz")
+#: The skin's frame-to-frame change, appended to the stability vector when a model is trained
+#: with ``stability.skin_change`` (agpt.features: this tick's, and the most over the last
+#: SKIN_WINDOW ticks). A slipping object shakes the pad skin; the paper's X = (S, theta, P) is
+#: one instant and cannot show it (docs/training/sim_selection.md).
+SKIN_CHANGE: tuple[str, ...] = ("skin_change", "skin_change_max4")
 INITIAL_GRASP_OUTPUTS: tuple[str, ...] = ("opening",)
 ADAPTATION_OUTPUTS: tuple[str, ...] = ("dtheta",)
 
@@ -34,7 +39,8 @@ class Layout:
     adaptation_features: tuple[str, ...]
 
     @classmethod
-    def of(cls, pad: PadProfile) -> Layout:
+    def of(cls, pad: PadProfile, *, skin_change: bool = False) -> Layout:
+        """The layout of ``pad``; ``skin_change``: the stability vector ends with SKIN_CHANGE."""
         per_pad = pad.taxels_per_pad
         width = len(str(per_pad - 1))
         # Two digits at least: the 4 x 4 pad's names (S0_00 .. S1_15) are in the shipped models.
@@ -45,7 +51,7 @@ class Layout:
             pad=pad,
             taxels=s,
             delta_taxels=ds,
-            stability_features=(*s, "theta", *POSE),
+            stability_features=(*s, "theta", *POSE, *(SKIN_CHANGE if skin_change else ())),
             initial_grasp_features=(*s, "theta"),
             adaptation_features=(*ds, *s, "theta", "dtheta"),
         )
@@ -53,6 +59,11 @@ class Layout:
     @property
     def n_taxels(self) -> int:
         return len(self.taxels)
+
+    @property
+    def skin_change(self) -> bool:
+        """The stability vector carries the skin's change (SKIN_CHANGE) after P."""
+        return self.stability_features[-len(SKIN_CHANGE) :] == SKIN_CHANGE
 
 
 #: Our pad's layout: what the shipped models read.
@@ -64,3 +75,19 @@ DELTA_TAXELS = LAYOUT.delta_taxels
 STABILITY_FEATURES = LAYOUT.stability_features
 INITIAL_GRASP_FEATURES = LAYOUT.initial_grasp_features
 ADAPTATION_FEATURES = LAYOUT.adaptation_features
+
+#: The same pad with the skin's change in the stability vector (42 features on ours).
+LAYOUT_SKIN = Layout.of(PAD_4X4, skin_change=True)
+
+
+def stability_layout(stability_dim: int, pad: PadProfile = PAD_4X4) -> Layout:
+    """The layout whose stability vector a model of ``stability_dim`` inputs reads: the paper's
+    X = (S, theta, P), or X with the skin's change. ValueError for any other width."""
+    for layout in (Layout.of(pad), Layout.of(pad, skin_change=True)):
+        if len(layout.stability_features) == stability_dim:
+            return layout
+    plain = len(Layout.of(pad).stability_features)
+    raise ValueError(
+        f"a stability model of {stability_dim} inputs fits no layout of this pad (expected "
+        f"{plain}, or {plain + len(SKIN_CHANGE)} with the skin's change)"
+    )

@@ -37,6 +37,7 @@ def main() -> int:
     args = ap.parse_args()
 
     from agpt.core import load_stability
+    from agpt.layout import LAYOUT, LAYOUT_SKIN, Layout
     from agpt.learning.fit import fit_stability, random_forest_auc
     from agpt.learning.train import (
         TrainConfig,
@@ -49,8 +50,8 @@ def main() -> int:
     cfg = TrainConfig()
     sc = dataclasses.replace(cfg.stability, negatives=args.negatives, select=True)
 
-    def sets_of(d: Path):  # type: ignore[no-untyped-def]
-        f = load_episode_features(d, cfg.calibration_ticks)
+    def sets_of(d: Path, layout: Layout = LAYOUT):  # type: ignore[no-untyped-def]
+        f = load_episode_features(d, cfg.calibration_ticks, layout)
         # Only the stability rows are used here; the adaptation label does not matter.
         return f, load_sets(
             d, f, cfg.adaptation.window_steps, sc.negatives, sc.slip_mm_s, cfg.grasp, "dtheta"
@@ -109,11 +110,42 @@ def main() -> int:
         "held_out_auc": random_forest_auc(xtr, ytr, xva, yva, cfg.seed)[0],
         "test_auc": random_forest_auc(xtr, ytr, xte, yte, cfg.seed)[0],
     }
+    # The same selection on X with the skin's change (stability.skin_change: 42 features).
+    _, sets_s = sets_of(args.data, LAYOUT_SKIN)
+    _, test_s = sets_of(args.test_data, LAYOUT_SKIN)
+    if not np.array_equal(sets_s.stab_y, sets.stab_y) or not np.array_equal(
+        sets_s.stab_x[:, : xtr.shape[1]], sets.stab_x
+    ):
+        raise SystemExit("the skin-change rows are not the same rows as X's")
+    t0 = time.perf_counter()
+    sk = fit_stability(
+        sets_s.stab_x[tr],
+        ytr,
+        sets.stab_obj[tr],
+        dataclasses.replace(sc, skin_change=True),
+    )
+    out["selected, with the skin's change"] = {
+        "fit_seconds": time.perf_counter() - t0,
+        "label": sk.selection_["label"],
+        "mode": sk.mode_,
+        "combine": sk.selection_["combine"],
+        "held_out_auc": _auc(yva, sk.score(sets_s.stab_x[~tr])),
+        "test_auc": _auc(yte, sk.score(test_s.stab_x)),
+    }
+    sk.save(args.model.with_name("stability_skin.safetensors"))
+    out["random forest, with the skin's change"] = {
+        "held_out_auc": random_forest_auc(
+            sets_s.stab_x[tr], ytr, sets_s.stab_x[~tr], yva, cfg.seed
+        )[0],
+        "test_auc": random_forest_auc(sets_s.stab_x[tr], ytr, test_s.stab_x, yte, cfg.seed)[0],
+    }
     if args.shipped.is_file():
         core = load_stability(args.shipped)
+        # The shipped file reads X, or X with the skin's change: score the rows it reads.
+        sva, ste = (sets_s.stab_x[~tr], test_s.stab_x) if core.dim > xva.shape[1] else (xva, xte)
         out["shipped model file"] = {
-            "held_out_auc": _auc(yva, core.score_batch(np.ascontiguousarray(xva))),
-            "test_auc": _auc(yte, core.score_batch(np.ascontiguousarray(xte))),
+            "held_out_auc": _auc(yva, core.score_batch(np.ascontiguousarray(sva))),
+            "test_auc": _auc(yte, core.score_batch(np.ascontiguousarray(ste))),
         }
     print(json.dumps(out, indent=1))
     write_report(args, out)
@@ -127,6 +159,8 @@ def write_report(args: argparse.Namespace, out: dict) -> None:  # type: ignore[t
     rows, unst = out["rows"], out["unstable"]
     sel = out["selected"]
     stk = out["selected, always the stack"]
+    skn = out["selected, with the skin's change"]
+    rfs = out["random forest, with the skin's change"]
     nosel = max(out[f"{m}, no selection"]["held_out_auc"] for m in ("density", "ratio"))
     n_obj, folds = len(out["train_objects"]), sel["folds"]
     methods = [k for k, v in out.items() if isinstance(v, dict) and "held_out_auc" in v]
@@ -164,6 +198,19 @@ def write_report(args: argparse.Namespace, out: dict) -> None:  # type: ignore[t
         }[sel["combine"]]
         + " here. docs/training/real_data.md has the "
         "same choice on the real BioTac table.",
+        "",
+        "## With the skin's change",
+        "",
+        f"`--set stability.skin_change=true` (agpt.layout.SKIN_CHANGE): X = (S, theta, P) plus "
+        "the skin's frame-to-frame change and its largest value over the last 4 ticks, 42 "
+        "features. Unstable here means slipping, and a slipping object shakes the pad skin; "
+        "one instant's (S, theta, P) barely shows that. The same selection on it: held-out "
+        f"{skn['held_out_auc']:.3f}, test {skn['test_auc']:.3f} (X alone "
+        f"{sel['held_out_auc']:.3f}, {sel['test_auc']:.3f}); the random forest "
+        f"{rfs['held_out_auc']:.3f}, {rfs['test_auc']:.3f}. Selected: `{skn['label']}`, mode "
+        f"{skn['mode']}, combine {skn['combine']}, fitted in {skn['fit_seconds']:.0f} s. "
+        "docs/training/sim_ceiling.md has what other classifiers and the simulator's truth "
+        "reach on the same rows.",
         "",
     ]
     (args.report / "sim_selection.md").write_text("\n".join(md))

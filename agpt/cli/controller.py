@@ -68,7 +68,15 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--object", default="wine_bottle", help="object name in the catalog")
     sim.add_argument("--objects", default="test", help="'test', 'train' or a catalog TOML file")
     sim.add_argument("--pour", type=float, default=25.0, help="pour rate g/s (0: no pouring)")
-    sim.add_argument("--pull", type=float, default=0.0, help="also pull down with this force (N)")
+    # By default a person also pulls on the bottle while it fills (the paper's disturbances: a
+    # pull and water poured in), so that the default run shows hold -> adapt -> hold.
+    sim.add_argument(
+        "--pull",
+        type=float,
+        default=2.0,
+        help="also pull down with this force (N; ramped over 1 s from 1 s after the first hold, "
+        "for 3 s; default 2, 0 = none)",
+    )
     sim.add_argument("--seed", type=int, default=0)
     hw = p.add_argument_group("hardware")
     hw.add_argument("--gripper-port", help="serial port of the EG2 gripper (RS-485 adapter)")

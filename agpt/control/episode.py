@@ -21,7 +21,7 @@ from agpt.core import (
     load_initial_grasp,
     load_stability,
 )
-from agpt.layout import ADAPTATION_FEATURES, INITIAL_GRASP_FEATURES, STABILITY_FEATURES
+from agpt.layout import ADAPTATION_FEATURES, INITIAL_GRASP_FEATURES, stability_layout
 
 if TYPE_CHECKING:
     from agpt.sim.disturbances import Disturbance
@@ -34,8 +34,12 @@ def load_engine(models_dir: Path = MODELS_DIR) -> TickEngine:
     stability = load_stability(models_dir / "stability.safetensors")
     policy = load_adaptation(models_dir / "adaptation.safetensors")
     grasp = load_initial_grasp(models_dir / "initial_grasp.safetensors")
+    try:
+        stability_features = stability_layout(stability.dim).stability_features
+    except ValueError as exc:
+        raise ModelError(f"{stability.path}: {exc}") from None
     for model, expected in (
-        (stability, STABILITY_FEATURES),
+        (stability, stability_features),
         (policy, ADAPTATION_FEATURES),
         (grasp, INITIAL_GRASP_FEATURES),
     ):

@@ -48,6 +48,7 @@ from agpt.hardware.base import (
 )
 from agpt.hardware.errors import HardwareError
 from agpt.hardware.tactile import Calibration
+from agpt.layout import stability_layout
 from agpt.profiles import EG2_SIM
 
 _MOVING = frozenset({GripperStatus.CLOSING, GripperStatus.OPENING})
@@ -73,7 +74,9 @@ class Controller:
         self.backend = backend
         self.engine = engine
         self.cfg = cfg or ControllerConfig()
-        self.features = FeaturePipeline()
+        # The stability model decides the stability vector: the paper's X, or X with the skin's
+        # change (load_engine has checked its feature names against that layout).
+        self.features = FeaturePipeline(layout=stability_layout(engine.stability.dim))
         self.fsm = GraspMachine(self.cfg)
         self.safety = SafetyLayer(self.cfg)
         self.out = np.zeros(TickEngine.OUT_SIZE)

@@ -81,6 +81,10 @@ class StabilityTrainConfig:
     #: With select: how the candidates are combined (SelectGrid.combine: auto | stack | best |
     #: average).
     combine: str = "auto"
+    #: The stability vector also carries the skin's change (agpt.layout.SKIN_CHANGE: X is 42
+    #: features on our pads, not the paper's 40). A slip shakes the skin; one instant's X
+    #: cannot show it (docs/training/sim_selection.md).
+    skin_change: bool = False
 
 
 @dataclass
@@ -296,16 +300,19 @@ def fit_stability(x: F64, y: np.ndarray, groups: np.ndarray, cfg: StabilityTrain
 
 
 def pressure_columns(d: int) -> tuple[int, ...]:
-    """The taxel columns of a stability vector laid out as agpt.layout.STABILITY_FEATURES."""
-    from agpt.layout import STABILITY_FEATURES, TAXELS
+    """The taxel columns of a stability vector laid out as agpt.layout's (with or without the
+    skin's change)."""
+    from agpt.layout import stability_layout
 
-    if d != len(STABILITY_FEATURES):
+    try:
+        layout = stability_layout(d)
+    except ValueError as exc:
         raise ValueError(
-            f"stability.compress=log1p needs the {len(STABILITY_FEATURES)}-feature layout to "
-            f"find the taxels, got d={d}; pass StabilityEstimator(compress_columns=...) instead"
-        )
-    names = set(TAXELS)
-    return tuple(i for i, n in enumerate(STABILITY_FEATURES) if n in names)
+            f"stability.compress=log1p needs the layout to find the taxels ({exc}); pass "
+            "StabilityEstimator(compress_columns=...) instead"
+        ) from None
+    names = set(layout.taxels)
+    return tuple(i for i, n in enumerate(layout.stability_features) if n in names)
 
 
 def random_forest_auc(

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from agpt.layout import INITIAL_GRASP_FEATURES, N_TAXELS
+from agpt.layout import INITIAL_GRASP_FEATURES, LAYOUT, N_TAXELS, Layout
 from agpt.learning.fit import GraspTrainConfig
 
 F64 = npt.NDArray[np.float64]
@@ -44,7 +44,11 @@ def _fixed_list(table: Any, name: str, width: int) -> np.ndarray:
     return np.asarray(col.flatten().to_numpy(zero_copy_only=False)).reshape(-1, width)
 
 
-def load_episode_features(data_dir: Path, calibration_ticks: int = 16) -> EpisodeFeatures:
+def load_episode_features(
+    data_dir: Path, calibration_ticks: int = 16, layout: Layout = LAYOUT
+) -> EpisodeFeatures:
+    """Every episode's features (agpt.features.features_from_log); ``layout`` decides the
+    stability vector (the paper's X, or X with the skin's change)."""
     from agpt.data.reader import LogSchemaError, read_log
     from agpt.features import features_from_log
     from agpt.hardware.tactile import Calibration
@@ -89,7 +93,7 @@ def load_episode_features(data_dir: Path, calibration_ticks: int = 16) -> Episod
             raise TrainingDataError(
                 f"{path}: episode {e}: tactile calibration failed: {exc}"
             ) from exc
-        s, p, g = features_from_log(counts[rows], opening[rows], pose[rows], cal)
+        s, p, g = features_from_log(counts[rows], opening[rows], pose[rows], cal, layout)
         out.stability[e], out.policy[e], out.grasp[e] = s, p, g
     if not out.stability:
         raise TrainingDataError(f"{path}: no episodes")

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from agpt.layout import LAYOUT, Layout
 from agpt.learning.fit import (
     AdaptTrainConfig,
     GraspTrainConfig,
@@ -110,8 +111,9 @@ def train_all(
     # One thread: on a shared 2-core machine two intra-op threads thrash when a core is busy.
     torch.set_num_threads(1)
     t_all = time.perf_counter()
-    feats = load_episode_features(data_dir, cfg.calibration_ticks)
     sc = cfg.stability
+    layout = Layout.of(LAYOUT.pad, skin_change=sc.skin_change)
+    feats = load_episode_features(data_dir, cfg.calibration_ticks, layout)
     gc = cfg.grasp
 
     def sets_of(directory: Path, features: EpisodeFeatures) -> Sets:  # training and test alike
@@ -140,7 +142,7 @@ def train_all(
     }
     test = None
     if test_dir is not None:
-        tf = load_episode_features(test_dir, cfg.calibration_ticks)
+        tf = load_episode_features(test_dir, cfg.calibration_ticks, layout)
         test = sets_of(test_dir, tf)
         report["test_objects"] = sorted(set(tf.objects.values()))
 
@@ -267,6 +269,7 @@ def train_all(
         ),
         est.save(
             out_dir / "stability.safetensors",
+            features=list(layout.stability_features),
             data_sha=data_hash(xs_tr, ys_tr),
             metrics={k: v for k, v in s_rep.items() if k != "threshold_choice"},
         ),

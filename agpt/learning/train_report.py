@@ -92,7 +92,12 @@ def write_report(report: dict[str, Any], g_curves: Any, a_curves: Any, out: Path
         f"{report['counts']['stability']} ({s['balance']['stable']} stable / "
         f"{s['balance']['unstable']} unstable), adaptation {report['counts']['adaptation']}. "
         f"Training time, all three models: **{report['train_seconds_total']:.0f} s**. "
-        f"Stability negatives: `{report['config']['stability']['negatives']}`.",
+        f"Stability negatives: `{report['config']['stability']['negatives']}`; stability "
+        + (
+            "vector: X = (S, theta, P) and the skin's change (`stability.skin_change`)."
+            if report["config"]["stability"].get("skin_change")
+            else "vector: the paper's X = (S, theta, P)."
+        ),
         "",
         "## Initial grasp generator",
         "",

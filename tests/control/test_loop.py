@@ -214,7 +214,7 @@ def test_mismatched_model_file(tmp_path: Path) -> None:
     for name in ("initial_grasp", "adaptation"):
         shutil.copy(MODELS_DIR / f"{name}.safetensors", tmp_path)
     export_stability(synthetic_gmm(2, 8, seed=0), tmp_path / "stability.safetensors", threshold=0.0)
-    with pytest.raises(ModelError, match=r"stability\.safetensors: its features \(8"):
+    with pytest.raises(ModelError, match=r"stability\.safetensors: a stability model of 8 inputs"):
         load_engine(tmp_path)
 
 

@@ -50,5 +50,5 @@ def test_compat_and_fast_agree(models_dir: Path) -> None:
     for _ in range(40):
         x = (rng.normal(size=66) * 100).astype(np.float32)
         assert pf.step(x) == pytest.approx(pc.step(x), rel=1e-5, abs=1e-5)
-        s = rng.normal(size=40)
+        s = rng.normal(size=sf.dim)
         assert sf.score(s) == pytest.approx(sc.score(s), rel=1e-12)

@@ -20,19 +20,21 @@ def engine(models_dir: Path) -> TickEngine:
 
 
 def test_wrong_dtype_is_refused_not_converted(engine: TickEngine) -> None:
+    d = engine.stability.dim  # 40, or 42 with the skin's change (agpt.layout)
     with pytest.raises(
         TypeError, match="expected a numpy array of dtype float64, got dtype float32"
     ):
-        engine.stability.score(np.zeros(40, np.float32))
+        engine.stability.score(np.zeros(d, np.float32))
     with pytest.raises(TypeError, match="dtype float32, got dtype float64"):
         engine.policy.step(np.zeros(66))
     with pytest.raises(TypeError):
-        engine.stability.score([0.0] * 40)  # a list is not an array
+        engine.stability.score([0.0] * d)  # a list is not an array
 
 
 def test_wrong_length(engine: TickEngine) -> None:
-    with pytest.raises(ValueError, match=r"expected shape \(40,\), got \(39,\)"):
-        engine.stability.score(np.zeros(39))
+    d = engine.stability.dim
+    with pytest.raises(ValueError, match=rf"expected shape \({d},\), got \({d - 1},\)"):
+        engine.stability.score(np.zeros(d - 1))
     with pytest.raises(ValueError, match=r"expected shape \(66,\), got \(2, 33\)"):
         engine.policy.step(np.zeros((2, 33), np.float32))
     with pytest.raises(ValueError, match=r"expected shape \(rows, 66\)"):
@@ -41,7 +43,7 @@ def test_wrong_length(engine: TickEngine) -> None:
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_non_finite(engine: TickEngine, bad: float) -> None:
-    x = np.zeros(40)
+    x = np.zeros(engine.stability.dim)
     x[7] = bad
     with pytest.raises(ValueError, match="element 7 is NaN or infinite"):
         engine.stability.score(x)
@@ -90,7 +92,7 @@ def test_tick_equals_separate_calls(models_dir: Path) -> None:
     s, p, g, out = engine.buffers()
     rng = np.random.default_rng(0)
     for _ in range(50):
-        s[:] = rng.normal(size=40)
+        s[:] = rng.normal(size=stab.dim)
         p[:] = rng.normal(size=66) * 100
         g[:] = rng.uniform(0, 500, size=33)
         engine.tick(s, p, g, out)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import struct
 from pathlib import Path
@@ -79,9 +80,11 @@ def test_wrong_shape_names_the_tensor(models_dir: Path, tmp_path: Path) -> None:
 
 def test_wrong_dtype_names_the_tensor(models_dir: Path, tmp_path: Path) -> None:
     t, m = _read(models_dir / "stability.safetensors")
-    t["stable.means"] = t["stable.means"].astype(np.float32)
+    # A single mixture's means, or an ensemble's first member's (format 4, docs/model_files.md).
+    name = "stable.means" if "stable.means" in t else "member0.stable.means"
+    t[name] = t[name].astype(np.float32)
     path = _rewrite(models_dir / "stability.safetensors", tmp_path / "s.safetensors", t, m)
-    with pytest.raises(ModelError, match=r"stable\.means.*expected dtype F64, got F32"):
+    with pytest.raises(ModelError, match=rf"{re.escape(name)}.*expected dtype F64, got F32"):
         load_stability(path)
 
 

@@ -178,3 +178,26 @@ def test_training_contact_rule_matches_the_controllers_defaults() -> None:
 
     g, c = GraspTrainConfig(), ControllerConfig()
     assert (g.contact_counts, g.contact_ticks) == (c.contact_counts, c.contact_ticks)
+
+
+def test_skin_change_trains_a_model_the_controller_reads(tiny: Path, tmp_path: Path) -> None:
+    """stability.skin_change: the stability vector gains the skin's change (42 features), the
+    exported file names them, and the controller's engine loads it with that layout."""
+    from agpt.control.episode import load_engine
+    from agpt.layout import LAYOUT_SKIN
+
+    plain = load_episode_features(tiny)
+    skin = load_episode_features(tiny, layout=LAYOUT_SKIN)
+    for e, x in plain.stability.items():
+        assert skin.stability[e].shape == (len(x), 42)
+        assert np.array_equal(skin.stability[e][:, :40], x)
+    cfg = load_train_config(
+        None,
+        ["grasp.epochs=1", "adaptation.epochs=1", "val_objects=2", "stability.skin_change=true"],
+    )
+    out = tmp_path / "models"
+    train_all(cfg, tiny, out, tmp_path / "report")
+    stab = load_stability(out / "stability.safetensors")
+    assert stab.dim == 42 and list(stab.features or []) == list(LAYOUT_SKIN.stability_features)
+    assert "skin's change" in (tmp_path / "report" / "report.md").read_text()
+    assert load_engine(out).stability.dim == 42
