@@ -37,7 +37,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agpt.hardware.tactile import Calibration
-from agpt.layout import LAYOUT, Layout
+from agpt.layout import LAYOUT, SKIN_WINDOW, Layout
 
 F64 = npt.NDArray[np.float64]
 F32 = npt.NDArray[np.float32]
@@ -45,10 +45,9 @@ F32 = npt.NDArray[np.float32]
 N_POSE = 7
 #: The skin's change feature: a still loaded taxel varies by this fraction of its reading ...
 SKIN_REL_NOISE = 0.02
-#: ... over a readout variance of one calibrated count squared ...
+#: ... over a readout variance of one calibrated count squared (counts^2), fixed so that
+#: training and runtime agree; the running maximum's window is agpt.layout.SKIN_WINDOW.
 SKIN_VAR0 = 1.0
-#: ... and the window of its running maximum (the state machine's debounce, unstable_ticks).
-SKIN_WINDOW = 4
 
 
 class FeaturePipeline:
@@ -89,7 +88,8 @@ class FeaturePipeline:
         self.reset()
 
     def reset(self) -> None:
-        """Forget the previous tick: the next update has dS = 0 and dtheta = 0."""
+        """Forget the previous tick: the next update has dS = 0 and dtheta = 0 (and the skin's
+        change starts its window again)."""
         self._first = True
 
     def update(self, counts: npt.NDArray[np.integer], opening: float, pose: F64) -> None:

@@ -22,7 +22,8 @@ POSE: tuple[str, ...] = ("P.x", "P.y", "P.z", "P.qw", "P.qx", "P.qy", "P.qz")
 #: with ``stability.skin_change`` (agpt.features: this tick's, and the most over the last
 #: SKIN_WINDOW ticks). A slipping object shakes the pad skin; the paper's X = (S, theta, P) is
 #: one instant and cannot show it (docs/training/sim_selection.md).
-SKIN_CHANGE: tuple[str, ...] = ("skin_change", "skin_change_max4")
+SKIN_WINDOW = 4  # ticks of the running maximum: the state machine's debounce, unstable_ticks
+SKIN_CHANGE: tuple[str, ...] = ("skin_change", f"skin_change_max{SKIN_WINDOW}")
 INITIAL_GRASP_OUTPUTS: tuple[str, ...] = ("opening",)
 ADAPTATION_OUTPUTS: tuple[str, ...] = ("dtheta",)
 

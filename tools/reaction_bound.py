@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -105,8 +104,12 @@ def main() -> int:
             }
         )
     wall_s = time.perf_counter() - t0
-    # The figures do not depend on --quiet or --jobs, so the command quoted leaves them out.
-    shown_args = [a for a in sys.argv[1:] if a != "--quiet" and not a.startswith("--jobs")]
+    # The command quoted: the options that change the figures, as given (not --quiet, --jobs).
+    shown_args = [
+        f"--{k.replace('_', '-')} {v}"
+        for k, v in vars(args).items()
+        if k not in ("quiet", "jobs") and v != ap.get_default(k)
+    ]
     command = " ".join(["python tools/reaction_bound.py", *shown_args])
     meta = {
         "command": command,

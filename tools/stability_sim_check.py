@@ -118,12 +118,7 @@ def main() -> int:
     ):
         raise SystemExit("the skin-change rows are not the same rows as X's")
     t0 = time.perf_counter()
-    sk = fit_stability(
-        sets_s.stab_x[tr],
-        ytr,
-        sets.stab_obj[tr],
-        dataclasses.replace(sc, skin_change=True),
-    )
+    sk = fit_stability(sets_s.stab_x[tr], ytr, sets.stab_obj[tr], sc)
     out["selected, with the skin's change"] = {
         "fit_seconds": time.perf_counter() - t0,
         "label": sk.selection_["label"],
@@ -132,7 +127,10 @@ def main() -> int:
         "held_out_auc": _auc(yva, sk.score(sets_s.stab_x[~tr])),
         "test_auc": _auc(yte, sk.score(test_s.stab_x)),
     }
-    sk.save(args.model.with_name("stability_skin.safetensors"))
+    sk.save(
+        args.model.with_name("stability_skin.safetensors"),
+        features=list(LAYOUT_SKIN.stability_features),
+    )
     out["random forest, with the skin's change"] = {
         "held_out_auc": random_forest_auc(
             sets_s.stab_x[tr], ytr, sets_s.stab_x[~tr], yva, cfg.seed

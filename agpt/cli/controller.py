@@ -31,6 +31,9 @@ if TYPE_CHECKING:
 
 #: The simulator run places the object at this time unless told otherwise (the whole cycle).
 SIM_RELEASE_AT_S = 11.0
+#: The simulated run's default pull, in weights of the empty object: 2 are the wine bottle's
+#: 2.5 N, which its grip meets by adapting (1.5 weights it carries without).
+DEFAULT_PULL_WEIGHTS = 2.0
 
 
 def _release_at(args: argparse.Namespace) -> float | None:
@@ -68,14 +71,15 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--object", default="wine_bottle", help="object name in the catalog")
     sim.add_argument("--objects", default="test", help="'test', 'train' or a catalog TOML file")
     sim.add_argument("--pour", type=float, default=25.0, help="pour rate g/s (0: no pouring)")
-    # By default a person also pulls on the bottle while it fills (the paper's disturbances: a
-    # pull and water poured in), so that the default run shows hold -> adapt -> hold.
+    # By default a person also pulls on the object while it fills (the paper's disturbances: a
+    # pull and water poured in), so that the default run shows hold -> adapt -> hold. In weights
+    # of the empty object, so that a light or thin-walled object gets a pull it can carry.
     sim.add_argument(
         "--pull",
         type=float,
-        default=2.0,
+        default=None,
         help="also pull down with this force (N; ramped over 1 s from 1 s after the first hold, "
-        "for 3 s; default 2, 0 = none)",
+        f"for 3 s; default {DEFAULT_PULL_WEIGHTS:g}x the empty object's weight, 0 = none)",
     )
     sim.add_argument("--seed", type=int, default=0)
     hw = p.add_argument_group("hardware")
@@ -164,9 +168,15 @@ def _run_sim(args: argparse.Namespace, cfg: ControllerConfig, engine: object) ->
     disturbances: list[Pour | Push] = []
     if args.pour > 0:
         disturbances.append(Pour(start_s=1.0, duration_s=60.0, rate_g_s=args.pour, jitter=0.1))
-    if args.pull > 0:
+    pull_n = args.pull
+    if pull_n is None:  # the simulated person's pull, not something the controller is told
+        from agpt.sim.catalog import GRAVITY_M_S2, find_object
+
+        mass_g = find_object(args.objects, args.object).mass_g
+        pull_n = DEFAULT_PULL_WEIGHTS * mass_g / 1000.0 * GRAVITY_M_S2
+    if pull_n > 0:
         disturbances.append(
-            Push("pull", start_s=1.0, duration_s=3.0, force_n=args.pull, profile="ramp", rise_s=1.0)
+            Push("pull", start_s=1.0, duration_s=3.0, force_n=pull_n, profile="ramp", rise_s=1.0)
         )
     episode = SimEpisode(
         args.object,

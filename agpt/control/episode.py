@@ -45,9 +45,17 @@ def load_engine(models_dir: Path = MODELS_DIR) -> TickEngine:
     ):
         got = model.features
         if got is not None and list(got) != list(expected):
+            # Name the first feature that differs: two layouts of one width share their start.
+            pairs = zip(got, expected, strict=False)  # widths may differ
+            k = next((i for i, (a, b) in enumerate(pairs) if a != b), None)
+            where = (
+                f"feature {k} is {got[k]!r}, the layout's {expected[k]!r}"
+                if k is not None
+                else "the widths differ"
+            )
             raise ModelError(
                 f"{model.path}: its features ({len(got)}: {', '.join(got[:3])}, ...) are not the "
-                f"controller's layout ({len(expected)}: {', '.join(expected[:3])}, ...)"
+                f"controller's layout ({len(expected)}: {', '.join(expected[:3])}, ...): {where}"
             )
     if grasp.out_dim != 1:
         raise ModelError(f"{grasp.path}: the initial grasp model must have one output")

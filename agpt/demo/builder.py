@@ -92,8 +92,12 @@ MIN_TO_TRAIN: dict[str, tuple[int, str, str]] = {
         "demonstrations with a grasp (g)",
         "the generator learns one opening per demonstration",
     ),
-    "stable": (80, "stable rows", "the mixture has 40 features"),
-    "unstable": (80, "unstable rows (drops: x)", "the mixture has 40 features"),
+    "stable": (80, "stable rows", "the mixture has 40 features (42 with the skin's change)"),
+    "unstable": (
+        80,
+        "unstable rows (drops: x)",
+        "the mixture has 40 features (42 with the skin's change)",
+    ),
     "adaptation": (64, "rows with a full 32-tick history", "one training batch"),
     "objects": (
         4,

@@ -242,11 +242,11 @@ def _run_expert(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
     from agpt.sim.world import SimWorld
 
     cfg = ControllerConfig()
+    config = BY_NAME[spec.controller].operator
+    if spec.operator_config:  # a bad field fails here, before a world is built
+        config = replace(config or OperatorConfig(), **dict(spec.operator_config))
     world = SimWorld(spec.obj, seed=spec.seed, approach_mm=0.0)
     world.connect()
-    config = BY_NAME[spec.controller].operator
-    if spec.operator_config:
-        config = replace(config or OperatorConfig(), **dict(spec.operator_config))
     op = ScriptedExpert(spec.obj, seed=spec.seed, config=config, frame_dt_s=world.frame_dt_s)
     n_max = int(spec.max_duration_s / world.frame_dt_s) + 2
     cols = {

@@ -39,6 +39,20 @@ def test_sim_run_writes_log_summary_png(tmp_path: Path) -> None:
     assert (tmp_path / f"{name}.png").stat().st_size > 10_000
 
 
+def test_the_default_run_shows_the_whole_cycle(tmp_path: Path) -> None:
+    """agpt-controller with no arguments (but where to write): the wine bottle filled while a
+    person pulls on it, then placed; the pull is what asks for ADAPT, and it hands back."""
+    proc = subprocess.run(
+        _cli("--out", str(tmp_path), "--no-png"), capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "outcome: placed" in proc.stdout, proc.stdout
+    assert (
+        "transitions: idle -> approach -> closing -> initial_grasp -> lift -> hold -> adapt -> "
+        "hold -> release -> idle" in proc.stdout
+    ), proc.stdout
+
+
 def test_ctrl_c_ends_cleanly(tmp_path: Path) -> None:
     proc = subprocess.Popen(
         _cli("--duration", "600", "--out", str(tmp_path), "--no-png"),

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from agpt.core import ModelError
-from agpt.features import SKIN_REL_NOISE, SKIN_VAR0, SKIN_WINDOW, FeaturePipeline, features_from_log
+from agpt.features import SKIN_REL_NOISE, SKIN_VAR0, FeaturePipeline, features_from_log
 from agpt.hardware.tactile import Calibration
-from agpt.layout import LAYOUT, LAYOUT_SKIN, SKIN_CHANGE, stability_layout
+from agpt.layout import LAYOUT, LAYOUT_SKIN, SKIN_CHANGE, SKIN_WINDOW, stability_layout
 from agpt.learning.fit import pressure_columns
 
 
@@ -130,7 +130,10 @@ def test_the_pipeline_with_the_skin_change_retains_no_memory() -> None:
         for _ in range(20):
             for k in range(64):
                 pipe.update(counts[k], float(opening[k]), pose[k])
-        grown = tracemalloc.get_traced_memory()[0] - before
+        now = tracemalloc.get_traced_memory()[0]
     finally:
         tracemalloc.stop()
-    assert grown < 4096, f"{grown} bytes retained over 1280 updates"
+    # What is kept, as the controller's own tick-memory test measures it. (A bound on the peak
+    # cannot tell an array made per tick from numpy's reductions, whose iterator buffers come
+    # and go inside mean() and max(): about 0.9 kB each, measured.)
+    assert now - before < 1024, f"{now - before} bytes retained over 1280 updates"
