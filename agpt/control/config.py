@@ -126,6 +126,12 @@ class ControllerConfig:
     margin_deadband: float = _f(
         0.5, 0.0, 1e6, "force mode: unstable only below -this (the estimator's margin)"
     )
+    # While the grip comes down because the sensors show less load than it holds for (a pull
+    # has ended), the estimator's call is not counted (docs/controller.md, "Grip").
+    easing_is_stable: bool = _f(
+        True,
+        doc="force mode: while the grip eases towards a lower load, only a skin slip is unstable",
+    )
     relax_rate: float = _f(0.02, 0.0, 10.0, "stable: the hold level eases by this fraction/s")
     relax_after_s: float = _f(1.0, 0.0, 60.0, "... after being stable this long")
     relax_floor: float = _f(0.75, 0.0, 1.0, "... to no less than this x the first hold's force")

@@ -92,6 +92,9 @@ class GripLaw:
         self._relax_after = self.cfg.ticks(self.cfg.relax_after_s)
         self.probing = False  # the lift's probe for the least force is on
         self.probe_slip_n = 0.0  # the force the probe's slip came at (0: none yet)
+        #: The set-point is coming down at grip_fall_n_s towards a lower target: the sensors show
+        #: less load than the grip holds for (a pull or a press has ended).
+        self.easing = False
 
     def _restart_fit(self) -> None:
         """Real-time. Forget the limit-load fit's points (not the cap they gave)."""
@@ -376,6 +379,7 @@ class GripLaw:
         up, down = c.grip_rise_n_s * c.period_s, c.grip_fall_n_s * c.period_s
         if still and self.wall_gives() and self.force_n >= self._proven_n:
             up = min(up, c.wall_rise_n_s * c.period_s)
+        self.easing = want < self.force_n - down
         if want > self.force_n:
             self.force_n = min(want, self.force_n + up)
         else:

@@ -50,6 +50,14 @@ class ForceDrive:
         # A margin just under the threshold is no call to squeeze harder: the estimator calls
         # grasps firmer than any demonstration slightly unstable too.
         margin += self.cfg.margin_deadband
+        if self.cfg.easing_is_stable and self.grip.easing:
+            # The grip is coming down because the sensors show less load than it holds for (a
+            # pull has ended): by Coulomb that grasp is firmer than what it carries, so only
+            # the skin's slip below may call it unstable. The estimator calls grasps firmer
+            # than any demonstration unstable: after the suite's 4 W pull the perfume bottle,
+            # held at several times what it then needed, stayed in ADAPT to the end of the run
+            # while its grip eased.
+            margin = max(margin, 0.0)
         slip = self.slip
         rigid = not self.grip.wall_gives()
         if slip.update(taxels, delta_taxels, self.grip.force_n, shift_mm, rigid):

@@ -403,3 +403,15 @@ def test_an_unloading_read_as_a_slip_is_undone() -> None:
     force = law.force_n
     _run(law, 160, 800.0, force, 0.05)
     assert law.force_n <= force - 0.9 * FLAT.grip_fall_n_s  # the grip comes down again
+
+
+def test_easing_is_set_while_the_grip_comes_down_to_a_lower_load() -> None:
+    law = GripLaw(FLAT, 20.0)
+    law.start(1.0)
+    law.couple(1.0, 0.1)
+    _run(law, 400, 800.0, 1.0, 0.3)  # a pull: three times the load, reached
+    assert law.force_n == pytest.approx(3.0) and not law.easing
+    law.update(800.0, 3.0, 0.1)  # the pull ends
+    assert law.easing
+    _run(law, 800, 800.0, 1.0, 0.1)  # down at grip_fall_n_s, then at the target
+    assert law.force_n == pytest.approx(1.0) and not law.easing

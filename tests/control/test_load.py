@@ -101,3 +101,21 @@ def test_only_the_holds_own_slip_is_undone(probe: bool, couple_between: bool) ->
     assert cue.ref_mm == pytest.approx(-0.3)
     if couple_between:
         assert grip.ratio_n_per_mm > 0.0
+
+
+@pytest.mark.parametrize("rule", [True, False])
+def test_while_the_grip_eases_only_the_skin_calls_it_unstable(rule: bool) -> None:
+    """easing_is_stable: coming down to a lower load, the grasp is firmer than what it carries;
+    the estimator's call is not counted, a slip of the skin still is."""
+    cfg = CFG.replace(easing_is_stable=rule)
+    grip = GripLaw(cfg, 20.0)
+    pads = np.zeros(2 * N)
+    drive = ForceDrive(cfg, grip, SkinSlip(cfg, 2 * N), LoadCue(cfg, pads[:N], pads[N:]), False)
+    taxels, still, jolt = np.full(2 * N, 500.0), np.zeros(2 * N), np.full(2 * N, 400.0)
+    for _ in range(cfg.ticks(cfg.slip_blank_s) + 1):  # past the start's blanking
+        drive.margin(1.0, taxels, still, 0.1)
+    unstable = -5.0 * cfg.margin_deadband  # well below the deadband: the estimator says unstable
+    assert drive.margin(unstable, taxels, still, 0.1) < 0.0  # not easing: the call counts
+    grip.easing = True
+    assert (drive.margin(unstable, taxels, still, 0.1) >= 0.0) is rule
+    assert drive.margin(1.0, taxels, jolt, 0.1) < 0.0  # the skin's slip, eased or not
