@@ -50,6 +50,22 @@ SKIN_REL_NOISE = 0.02
 SKIN_VAR0 = 1.0
 
 
+def skin_change_stat(
+    taxels: F64, delta_taxels: F64, var0: float, rel_noise: float, num: F64, den: F64
+) -> float:
+    """Real-time. The mean over the taxels of dS^2 / (var0 + (rel_noise * S)^2), about 1 on a
+    still skin, far above while it slides. Writes the denominator into ``den`` (the slip
+    detector's shear statistic reuses it) and the terms into ``num``; allocates no array.
+    Shared by :class:`agpt.control.slip.SkinSlip` (its var0 measured at start) and the
+    stability vector's ``skin_change`` (a fixed var0)."""
+    np.multiply(taxels, rel_noise, out=den)
+    np.square(den, out=den)
+    den += var0
+    np.square(delta_taxels, out=num)
+    np.divide(num, den, out=num)
+    return float(num.mean())
+
+
 class FeaturePipeline:
     """Builds the three models' inputs in place, tick by tick."""
 
@@ -123,13 +139,10 @@ class FeaturePipeline:
         np.copyto(self._grasp_s, s)
         self.grasp_x[n] = theta
         if self._skin:
-            den, num = self._sk_den, self._sk_num
-            np.multiply(s, SKIN_REL_NOISE, out=den)
-            np.square(den, out=den)
-            den += SKIN_VAR0
-            np.square(self._ds, out=num)
-            np.divide(num, den, out=num)
-            v = math.log1p(float(num.mean()))
+            stat = skin_change_stat(
+                s, self._ds, SKIN_VAR0, SKIN_REL_NOISE, self._sk_num, self._sk_den
+            )
+            v = math.log1p(stat)
             self._sk_hist[self._sk_i] = v
             self._sk_i = (self._sk_i + 1) % SKIN_WINDOW
             self.stability_x[n + 1 + N_POSE] = v

@@ -84,11 +84,12 @@ LAYOUT_SKIN = Layout.of(PAD_4X4, skin_change=True)
 def stability_layout(stability_dim: int, pad: PadProfile = PAD_4X4) -> Layout:
     """The layout whose stability vector a model of ``stability_dim`` inputs reads: the paper's
     X = (S, theta, P), or X with the skin's change. ValueError for any other width."""
-    for layout in (Layout.of(pad), Layout.of(pad, skin_change=True)):
+    layouts = (Layout.of(pad), Layout.of(pad, skin_change=True))
+    for layout in layouts:
         if len(layout.stability_features) == stability_dim:
             return layout
-    plain = len(Layout.of(pad).stability_features)
+    plain, skin = (len(lay.stability_features) for lay in layouts)
     raise ValueError(
         f"a stability model of {stability_dim} inputs fits no layout of this pad (expected "
-        f"{plain}, or {plain + len(SKIN_CHANGE)} with the skin's change)"
+        f"{plain}, or {skin} with the skin's change)"
     )

@@ -36,7 +36,7 @@ from agpt.sim.catalog import resolve_objects
 
 DELAYS_MS = (0.0, 12.5, 25.0, 50.0, 75.0)
 MARGINS = (1.1, 1.3, 1.6, 2.0, 2.5, 3.0)
-#: Cases whose drops get their own column (the rest are summed in "all").
+#: Cases whose drops get their own column (beside the total over every case).
 SHOWN = ("pull_impulse_2w", "pull_ramp_4w", "vibration_2hz")
 
 

@@ -35,6 +35,7 @@ import numpy as np
 from agpt.data.dataset import load_set
 from agpt.layout import LAYOUT, LAYOUT_SKIN
 from agpt.learning.fit import random_forest_auc
+from agpt.learning.sets import stability_rows_kept
 from agpt.learning.train import (
     TrainConfig,
     _auc,
@@ -55,9 +56,7 @@ def _rows(data: Path, cfg: TrainConfig, negatives: str, slip_mm_s: float) -> dic
     missing = [c for c in need if c not in t.column_names]
     if missing:
         raise SystemExit(f"{data / 'stability'}: no column {', '.join(missing)} (simulated sets)")
-    y = t.column("label.stable").to_numpy().astype(np.int64)
-    slip = np.nan_to_num(t.column("sim.slip_velocity_mm_s").to_numpy(zero_copy_only=False))
-    keep = (y >= 0) & ((y == 1) | (slip > slip_mm_s))  # load_sets' rule for "slipping"
+    keep = stability_rows_kept(t, negatives, slip_mm_s, data / "stability")  # load_sets' rows
     objects = load_builtin_objects("train") | load_builtin_objects("test")
     mu = np.array([objects[str(o)].friction for o in sets.stab_obj])
     normal = sum(t.column(c).to_numpy(zero_copy_only=False)[keep] for c in need[:2])

@@ -37,7 +37,7 @@ def main() -> int:
     args = ap.parse_args()
 
     from agpt.core import load_stability
-    from agpt.layout import LAYOUT, LAYOUT_SKIN, Layout
+    from agpt.layout import LAYOUT, LAYOUT_SKIN
     from agpt.learning.fit import fit_stability, random_forest_auc
     from agpt.learning.train import (
         TrainConfig,
@@ -50,19 +50,23 @@ def main() -> int:
     cfg = TrainConfig()
     sc = dataclasses.replace(cfg.stability, negatives=args.negatives, select=True)
 
-    def sets_of(d: Path, layout: Layout = LAYOUT):  # type: ignore[no-untyped-def]
-        f = load_episode_features(d, cfg.calibration_ticks, layout)
+    def sets_of(d: Path):  # type: ignore[no-untyped-def]
+        # Built once with the skin's change: the paper's X is its first columns.
+        f = load_episode_features(d, cfg.calibration_ticks, LAYOUT_SKIN)
         # Only the stability rows are used here; the adaptation label does not matter.
         return f, load_sets(
             d, f, cfg.adaptation.window_steps, sc.negatives, sc.slip_mm_s, cfg.grasp, "dtheta"
         )
 
-    feats, sets = sets_of(args.data)
-    _, test = sets_of(args.test_data)
+    d = len(LAYOUT.stability_features)
+    feats, sets_s = sets_of(args.data)
+    _, test_s = sets_of(args.test_data)
     val = choose_val_objects(list(feats.objects.values()), cfg.val_objects, cfg.seed)
-    tr = ~np.isin(sets.stab_obj, val)
-    xtr, ytr, xva, yva = sets.stab_x[tr], sets.stab_y[tr], sets.stab_x[~tr], sets.stab_y[~tr]
-    xte, yte = test.stab_x, test.stab_y
+    tr = ~np.isin(sets_s.stab_obj, val)
+    x_all, ytr, yva = sets_s.stab_x[:, :d], sets_s.stab_y[tr], sets_s.stab_y[~tr]
+    xtr, xva = x_all[tr], x_all[~tr]
+    xte, yte = test_s.stab_x[:, :d], test_s.stab_y
+    obj_tr = sets_s.stab_obj[tr]
     out: dict[str, object] = {
         "rows": {"train": len(ytr), "held_out": len(yva), "test": len(yte)},
         "unstable": {
@@ -71,10 +75,10 @@ def main() -> int:
             "test": int((yte == 0).sum()),
         },
         "held_out_objects": val,
-        "train_objects": sorted({str(o) for o in sets.stab_obj[tr]}),
+        "train_objects": sorted({str(o) for o in obj_tr}),
     }
     t0 = time.perf_counter()
-    est = fit_stability(xtr, ytr, sets.stab_obj[tr], sc)
+    est = fit_stability(xtr, ytr, obj_tr, sc)
     out["selected"] = {
         "fit_seconds": time.perf_counter() - t0,
         "mode": est.mode_,
@@ -88,7 +92,7 @@ def main() -> int:
     from agpt.learning.stability import SelectGrid
 
     stack = dataclasses.replace(est, select_grid=SelectGrid(combine="stack"))
-    stack.fit(xtr, ytr, groups=sets.stab_obj[tr])
+    stack.fit(xtr, ytr, groups=obj_tr)
     out["selected, always the stack"] = {
         "label": stack.selection_["label"],
         "mode": stack.mode_,
@@ -99,9 +103,7 @@ def main() -> int:
     out["selected"]["folds"] = est.selection_["folds"]
     out["selected"]["combine_cv_auc"] = est.selection_["combine_cv_auc"]
     for mode in ("density", "ratio"):
-        e = fit_stability(
-            xtr, ytr, sets.stab_obj[tr], dataclasses.replace(sc, mode=mode, select=False)
-        )
+        e = fit_stability(xtr, ytr, obj_tr, dataclasses.replace(sc, mode=mode, select=False))
         out[f"{mode}, no selection"] = {
             "held_out_auc": _auc(yva, e.score(xva)),
             "test_auc": _auc(yte, e.score(xte)),
@@ -111,14 +113,8 @@ def main() -> int:
         "test_auc": random_forest_auc(xtr, ytr, xte, yte, cfg.seed)[0],
     }
     # The same selection on X with the skin's change (stability.skin_change: 42 features).
-    _, sets_s = sets_of(args.data, LAYOUT_SKIN)
-    _, test_s = sets_of(args.test_data, LAYOUT_SKIN)
-    if not np.array_equal(sets_s.stab_y, sets.stab_y) or not np.array_equal(
-        sets_s.stab_x[:, : xtr.shape[1]], sets.stab_x
-    ):
-        raise SystemExit("the skin-change rows are not the same rows as X's")
     t0 = time.perf_counter()
-    sk = fit_stability(sets_s.stab_x[tr], ytr, sets.stab_obj[tr], sc)
+    sk = fit_stability(sets_s.stab_x[tr], ytr, obj_tr, sc)
     out["selected, with the skin's change"] = {
         "fit_seconds": time.perf_counter() - t0,
         "label": sk.selection_["label"],

@@ -21,6 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from agpt.control.config import ControllerConfig
+from agpt.features import skin_change_stat
 from agpt.hardware.tactile import Calibration
 
 F64 = npt.NDArray[np.float64]
@@ -90,13 +91,9 @@ class SkinSlip:
         cfg = self.cfg
         self.event = False
         self.reanchor = False
-        num, den = self._num, self._den
-        np.multiply(taxels, cfg.slip_rel_noise, out=den)
-        np.square(den, out=den)
-        den += self.var0
-        np.square(delta_taxels, out=num)
-        np.divide(num, den, out=num)
-        self.stat = float(num.mean())
+        self.stat = skin_change_stat(
+            taxels, delta_taxels, self.var0, cfg.slip_rel_noise, self._num, self._den
+        )
         step = abs(grip_force_n - self._force_n) / max(self._force_n, 0.1)
         if step > 0.05:
             self._force_n = grip_force_n

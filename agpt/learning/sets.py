@@ -115,6 +115,25 @@ class Sets:
     adapt_ep: np.ndarray
 
 
+def stability_rows_kept(table: Any, negatives: str, slip_mm_s: float, where: Path) -> np.ndarray:
+    """Which rows of a stability set train the estimator: every labelled row ("paper"), or the
+    stable ones and those whose object slides faster than ``slip_mm_s`` by simulator truth
+    ("slipping"). ``where`` names the set in errors."""
+    sy = table.column("label.stable").to_numpy()
+    keep: np.ndarray = sy >= 0
+    if negatives == "slipping":
+        if "sim.slip_velocity_mm_s" not in table.column_names:
+            raise TrainingDataError(
+                f"{where}: stability.negatives=slipping needs the sim.* truth columns "
+                "(simulated data)"
+            )
+        slip = table.column("sim.slip_velocity_mm_s").to_numpy(zero_copy_only=False)
+        keep &= (sy == 1) | (np.nan_to_num(slip) > slip_mm_s)
+    elif negatives != "paper":
+        raise TrainingDataError(f"stability.negatives={negatives!r}: expected paper or slipping")
+    return keep
+
+
 def load_sets(
     data_dir: Path,
     feats: EpisodeFeatures,
@@ -181,17 +200,7 @@ def load_sets(
 
     t, e, f = rows("stability")
     sy = t.column("label.stable").to_numpy().astype(np.int64)
-    keep = sy >= 0
-    if negatives == "slipping":
-        if "sim.slip_velocity_mm_s" not in t.column_names:
-            raise TrainingDataError(
-                f"{data_dir / 'stability'}: stability.negatives=slipping needs the sim.* truth "
-                "columns (simulated data)"
-            )
-        slip = t.column("sim.slip_velocity_mm_s").to_numpy(zero_copy_only=False)
-        keep &= (sy == 1) | (np.nan_to_num(slip) > slip_mm_s)
-    elif negatives != "paper":
-        raise TrainingDataError(f"stability.negatives={negatives!r}: expected paper or slipping")
+    keep = stability_rows_kept(t, negatives, slip_mm_s, data_dir / "stability")
     sx = pick(feats.stability, e[keep], f[keep], "stability")
     stab = (sx, sy[keep], obj(e[keep]))
     if len(np.unique(stab[1])) < 2:
