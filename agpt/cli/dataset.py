@@ -1,7 +1,9 @@
-"""agpt-dataset: the three training sets from demonstration run logs.
+"""agpt-dataset: the three training sets from demonstration run logs; LeRobot datasets.
 
     agpt-dataset build --logs runs/demos/ --out data/lab/
     agpt-dataset build --logs runs/cup-1 runs/cup-2 runs/jar-1 --out data/lab/ --overwrite
+    agpt-dataset export --format lerobot --logs runs/demos/ --out lerobot/lab-demos
+    agpt-dataset build --logs lerobot/lab-demos --out data/lab/
 
 ``--logs`` takes run logs (a directory with ``meta.json``) or directories holding them
 (searched recursively, sorted): teleoperated on hardware or on the simulator
@@ -13,6 +15,11 @@ interchangeable in ``agpt-train``. Writes ``out/{episodes,initial_grasp,stabilit
 and ``out/dataset_card.{md,json}``; nothing under those names until every log has been checked
 and the build has finished. Exit status: 0 built (sets too small to train are reported), 2 a bad
 log or bad arguments (the message names the log and what is missing; nothing written).
+
+``export --format lerobot`` writes run logs (demonstrations, controller runs, simulated trials)
+as one LeRobot v3.0 dataset (LeRobot's layout and field names; docs/data.md): LeRobot's
+``LeRobotDataset(repo_id, root=DIR)`` opens it, and ``build --logs`` takes a LeRobot dataset root
+like a log, so a set recorded or shared elsewhere trains the three models. Exit status as build.
 """
 
 from __future__ import annotations
@@ -90,12 +97,48 @@ def _parser() -> argparse.ArgumentParser:
     pts.add_argument("--points-adaptation", type=int, default=d.points_adaptation)
     pts.add_argument("--settle-s", type=float, default=d.settle_s, help="adapt segment tail")
     b.add_argument("--quiet", action="store_true", help="no progress line")
+    x = sub.add_parser("export", help="write run logs as one LeRobot v3.0 dataset")
+    x.add_argument(
+        "--format", choices=("lerobot",), default="lerobot", help="dataset format (lerobot: v3.0)"
+    )
+    x.add_argument(
+        "--logs", nargs="+", required=True, type=Path, metavar="DIR", help="run logs or folders"
+    )
+    x.add_argument("--out", required=True, type=Path, metavar="DIR", help="the dataset's root")
+    x.add_argument("--overwrite", action="store_true", help="replace a dataset already in --out")
+    x.add_argument("--quiet", action="store_true", help="no progress line")
     return p
+
+
+def _export(args: argparse.Namespace, stream: TextIO) -> int:
+    from agpt.demo.lerobot_export import export_lerobot
+
+    def progress(done: int, total: int) -> None:
+        if not args.quiet and sys.stderr.isatty():
+            print(f"\r{done}/{total} episodes", end="", file=sys.stderr, flush=True)
+
+    try:
+        info = export_lerobot(args.logs, args.out, overwrite=args.overwrite, progress=progress)
+    except (DatasetError, ValueError, OSError) as exc:
+        print(f"agpt-dataset: error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if not args.quiet and sys.stderr.isatty():
+            print(file=sys.stderr)
+    print(
+        f"LeRobot {info['codebase_version']} dataset: {info['total_episodes']} episode(s), "
+        f"{info['total_frames']} frames at {info['fps']} Hz, {info['total_tasks']} task(s), "
+        f"{len(info['features'])} features -> {args.out}  ({info['agpt']['wall_s']:.1f} s)",
+        file=stream,
+    )
+    return 0
 
 
 def main(argv: Sequence[str] | None = None, *, out: TextIO | None = None) -> int:
     args = _parser().parse_args(argv)
     stream = out or sys.stdout
+    if args.command == "export":
+        return _export(args, stream)
     cfg = BuildConfig(
         points_initial_grasp=args.points_initial_grasp,
         points_stable=args.points_stable,

@@ -1,8 +1,10 @@
 """Datasets from run logs (``agpt-dataset build --logs DIR... --out DIR``).
 
 Run logs of teleoperated demonstrations, on hardware or on the simulator, or of scripted trials;
-every episode's marks are in its ``meta.json`` entry (or the marks sidecar). Each episode is fed
-to :class:`agpt.demo.builder.DatasetBuilder` with the columns every log of the build shares.
+every episode's marks are in its ``meta.json`` entry (or the marks sidecar). A LeRobot v3.0
+dataset root counts as one log of many episodes (:func:`agpt.data.lerobot.read_lerobot`: an
+agpt export, or a set recorded elsewhere with the features agpt needs). Each episode is fed to
+:class:`agpt.demo.builder.DatasetBuilder` with the columns every log of the build shares.
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from agpt.data.dataset import DatasetError
-from agpt.data.reader import LogSchemaError, data_files, read_log, read_meta
+from agpt.data.lerobot import INFO_PATH, is_lerobot_root, read_lerobot
+from agpt.data.reader import LogSchemaError, RunLog, data_files, read_log, read_meta
 from agpt.data.recorder import META_NAME
 from agpt.data.schema import (
     BASE_COLUMNS,
@@ -47,24 +50,28 @@ from agpt.demo.labels import (
 def find_logs(
     paths: Iterable[str | os.PathLike[str]], *, exclude: str | os.PathLike[str] | None = None
 ) -> list[Path]:
-    """Every run log under ``paths``: a directory with ``meta.json`` is a log, any other
-    directory is searched (sorted) for them; hidden directories, and anything under
-    ``exclude`` (the build's own output), are skipped."""
+    """Every run log under ``paths``: a directory with ``meta.json`` is a log, and so is a
+    LeRobot dataset root (``meta/info.json``); any other directory is searched (sorted) for
+    them; hidden directories, and anything under ``exclude`` (the build's own output), are
+    skipped."""
     found: list[Path] = []
     skip = Path(exclude).resolve() if exclude is not None else None
     for p in map(Path, paths):
-        if (p / META_NAME).is_file():
+        if (p / META_NAME).is_file() or is_lerobot_root(p):
             found.append(p)
             continue
         if not p.is_dir():
             raise DatasetError(f"{p}: no such log or directory")
+        roots = [m.parent for m in p.rglob(META_NAME)]
+        roots += [m.parent.parent for m in p.rglob(INFO_PATH) if m.parent.name == "meta"]
         inner = sorted(
-            m.parent
-            for m in p.rglob(META_NAME)
-            if not any(part.startswith(".") for part in m.parent.relative_to(p).parts)
+            {r for r in roots if not any(part.startswith(".") for part in r.relative_to(p).parts)}
         )
         if not inner:
-            raise DatasetError(f"{p}: no run log in it (a log is a directory with {META_NAME})")
+            raise DatasetError(
+                f"{p}: no run log in it (a log is a directory with {META_NAME}, a LeRobot "
+                f"dataset one with {INFO_PATH})"
+            )
         found.extend(inner)
     if skip is not None:
         found = [p for p in found if not p.resolve().is_relative_to(skip)]
@@ -116,43 +123,65 @@ class _LogPlan:
     max_force_n: float
     objects: dict[int, str]
     info: dict[int, dict[str, Any]]
+    #: A LeRobot dataset's rows (read once, in memory); None for a run log (streamed).
+    rows: pa.Table | None = None
 
 
-def _plan_log(path: Path, settle_s: float) -> _LogPlan:
-    """Every check on one log, before anything is written (errors name the log)."""
-    try:
-        meta = read_meta(path)
-        index = read_log(path, columns=["episode_index", "frame_index"])
-    except LogSchemaError as exc:
-        raise DatasetError(f"log {path}: {exc}") from exc
-    fps = meta.get("fps")
-    if fps != FPS:
-        raise DatasetError(f"log {path}: meta.json says fps {fps!r}, expected {FPS}")
-    schema = pq.ParquetFile(index.files[0]).schema_arrow
-    ep = index.table.column("episode_index").to_numpy()
-    fr = index.table.column("frame_index").to_numpy()
+def episode_lengths(
+    where: str, ep: np.ndarray[Any, Any], fr: np.ndarray[Any, Any]
+) -> dict[int, int]:
+    """Frames per episode of a log's ``episode_index`` / ``frame_index`` columns; each
+    episode's rows together and its frames 0..n-1 in order, else :class:`DatasetError`."""
     episodes: dict[int, int] = {}
     if len(ep):
         bounds = np.flatnonzero(np.diff(ep)) + 1
         for rows in np.split(np.arange(len(ep)), bounds):
             e = int(ep[rows[0]])
             if e in episodes:
-                raise DatasetError(f"log {path}: episode {e}: its rows are not together")
+                raise DatasetError(f"{where}: episode {e}: its rows are not together")
             if not np.array_equal(fr[rows], np.arange(len(rows))):
                 raise DatasetError(
-                    f"log {path}: episode {e}: frame_index is not 0..{len(rows) - 1} in order "
+                    f"{where}: episode {e}: frame_index is not 0..{len(rows) - 1} in order "
                     "(missing or repeated ticks)"
                 )
             episodes[e] = len(rows)
     if not episodes:
-        raise DatasetError(f"log {path}: no rows")
+        raise DatasetError(f"{where}: no rows")
+    return episodes
+
+
+def _read(path: Path) -> tuple[dict[str, Any], RunLog, bool]:
+    """meta.json and the index columns of a run log, or a LeRobot dataset read whole."""
+    try:
+        if is_lerobot_root(path):
+            log = read_lerobot(path)
+            return log.meta, log, True
+        return read_meta(path), read_log(path, columns=["episode_index", "frame_index"]), False
+    except LogSchemaError as exc:
+        raise DatasetError(f"log {path}: {exc}") from exc
+
+
+def _plan_log(path: Path, settle_s: float) -> _LogPlan:
+    """Every check on one log, before anything is written (errors name the log)."""
+    meta, index, lerobot = _read(path)
+    fps = meta.get("fps")
+    if fps != FPS:
+        raise DatasetError(f"log {path}: meta.json says fps {fps!r}, expected {FPS}")
+    schema = index.table.schema if lerobot else pq.ParquetFile(index.files[0]).schema_arrow
+    ep = index.table.column("episode_index").to_numpy()
+    fr = index.table.column("frame_index").to_numpy()
+    episodes = episode_lengths(f"log {path}", ep, fr)
     marks = read_marks(path, meta)
     made = [m for ms in marks.values() for m in ms if m.kind in SEGMENTING]
     if not made:
+        how = (
+            "the mark.* features or meta/episodes agpt/marks, docs/data.md"
+            if lerobot
+            else "mark them while recording: g, d, x in agpt-teleop; see docs/lab_workflow.md"
+        )
         raise DatasetError(
             f"log {path}: no marks in its {len(episodes)} episode(s): nothing says where a grasp "
-            "held, a disturbance ran or the object slipped (mark them while recording: g, d, x "
-            "in agpt-teleop; see docs/lab_workflow.md)"
+            f"held, a disturbance ran or the object slipped ({how})"
         )
     unknown = sorted(set(marks) - set(episodes))
     if unknown:
@@ -162,9 +191,15 @@ def _plan_log(path: Path, settle_s: float) -> _LogPlan:
     for e in episodes:
         mf_e = info_by_ep.get(e, {}).get("max_force_n", mf)
         if mf_e is None:
+            where = (
+                f"{path / INFO_PATH} has no agpt.max_force_n (nor meta/episodes agpt/max_force_n "
+                f"for episode {e})"
+                if lerobot
+                else f"log {path}: meta.json has no info.max_force_n"
+            )
             raise DatasetError(
-                f"log {path}: meta.json has no info.max_force_n (the grip force of set-point "
-                "1000, N): label.dforce_n needs it (agpt-teleop records it)"
+                f"{where} (the grip force of set-point 1000, N): label.dforce_n needs it "
+                "(agpt-teleop records it)"
             )
         try:
             segments_from_marks(
@@ -188,24 +223,26 @@ def _plan_log(path: Path, settle_s: float) -> _LogPlan:
         max_force_n=float(mf) if mf is not None else math.nan,
         objects=objects,
         info=info_by_ep,
+        rows=index.table if lerobot else None,
     )
 
 
-def _common_schema(plans: Sequence[_LogPlan]) -> Schema:
+def common_schema(logs: Sequence[tuple[Mapping[str, Any], pa.Schema]]) -> Schema:
     """Base + label columns, then the ``sim.*`` and the caller's columns every log has (same
-    type): a hardware log in the mix means no ``sim.*`` column in the sets."""
-    names = [set(p.schema.names) for p in plans]
+    type): a hardware log in the mix means no ``sim.*`` column in the sets. ``logs``: each
+    log's meta.json and Parquet schema."""
+    names = [set(schema.names) for _, schema in logs]
     common = set.intersection(*names)
     cols: list[Column] = [*BASE_COLUMNS, *LABEL_COLUMNS]
     cols += [c for c in SIM_COLUMNS if c.name in common]
     declared: dict[str, dict[str, Any]] = {}
-    for c in plans[0].meta.get("columns", []):
+    for c in logs[0][0].get("columns", []):
         declared[c["name"]] = c
     taken = {c.name for c in cols}
-    for name in plans[0].schema.names:
+    for name in logs[0][1].names:
         if name in taken or name not in common or is_reserved(name) or name not in declared:
             continue
-        types = {str(p.schema.field(name).type) for p in plans}
+        types = {str(schema.field(name).type) for _, schema in logs}
         if len(types) != 1:
             continue
         d = declared[name]
@@ -213,8 +250,24 @@ def _common_schema(plans: Sequence[_LogPlan]) -> Schema:
     return Schema(tuple(cols))
 
 
-def _episode_tables(path: Path) -> Iterator[tuple[int, pa.Table]]:
-    """A log's episodes one at a time, streamed through the Parquet batches."""
+def _common_schema(plans: Sequence[_LogPlan]) -> Schema:
+    return common_schema([(p.meta, p.schema) for p in plans])
+
+
+def _episode_tables(plan: _LogPlan) -> Iterator[tuple[int, pa.Table]]:
+    """A log's episodes one at a time, streamed through the Parquet batches (a LeRobot
+    dataset's from its rows in memory)."""
+    if plan.rows is not None:
+        ep = plan.rows.column("episode_index").to_numpy()
+        bounds = [0, *(np.flatnonzero(np.diff(ep)) + 1).tolist(), len(ep)]
+        for a, b in itertools.pairwise(bounds):
+            yield int(ep[a]), plan.rows.slice(a, b - a)
+        return
+    yield from episode_tables(plan.path)
+
+
+def episode_tables(path: Path) -> Iterator[tuple[int, pa.Table]]:
+    """A run log's episodes one at a time, streamed through the Parquet batches."""
     pending: list[pa.Table] = []
     current: int | None = None
     for f in data_files(path):
@@ -270,7 +323,7 @@ def build_from_logs(
         overwrite=overwrite,
     ) as builder:
         for plan in plans:
-            for e, table in _episode_tables(plan.path):
+            for e, table in _episode_tables(plan):
                 if table.num_rows != plan.episodes.get(e):
                     raise DatasetError(f"log {plan.path}: episode {e} changed while building")
                 ep_info = {
