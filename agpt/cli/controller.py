@@ -13,21 +13,23 @@ lift) on the shipped models, a summary on the terminal and a PNG of the episode.
 from __future__ import annotations
 
 import argparse
+import logging
 import signal
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING
 
+from agpt.cli._common import add_logging_args, add_profile_arg, command_logging, make_parser
 from agpt.control.config import ConfigError, ControllerConfig, load_config
 from agpt.core import MODELS_DIR, ModelError
 from agpt.hardware.errors import HardwareError
 
 if TYPE_CHECKING:
     from agpt.control.loop import Controller
-    from agpt.control.viz import LiveView
+    from agpt.control.viz import DisturbanceSpan, LiveView
 
+log = logging.getLogger(__name__)
 
 #: The simulator run places the object at this time unless told otherwise (the whole cycle).
 SIM_RELEASE_AT_S = 11.0
@@ -44,15 +46,21 @@ def _release_at(args: argparse.Namespace) -> float | None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="agpt-controller",
-        description="Tactile adaptive grasping (he-AGPT) on the simulator or an EG2-class gripper",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+    p = make_parser(
+        "agpt-controller",
+        "Tactile adaptive grasping (he-AGPT) on the simulator or an EG2-class gripper",
         epilog=__doc__.split("\n\n", 1)[1] if __doc__ else None,
     )
-    p.add_argument("--backend", choices=("sim", "hw"), default="sim")
+    p.add_argument(
+        "--backend",
+        choices=("sim", "hw"),
+        default="sim",
+        help="sim: the MuJoCo simulator; hw: the gripper and tactile board on serial ports",
+    )
     p.add_argument("--models", type=Path, default=MODELS_DIR, help="directory of the model files")
-    p.add_argument("--config", type=Path, help="TOML file with a [controller] table")
+    p.add_argument(
+        "--config", type=Path, help="TOML file with a [controller] table (docs/controller.md)"
+    )
     p.add_argument("--no-adapt", action="store_true", help="hold only: no adaptation (baseline)")
     # The defaults show the whole cycle on the simulator: the wine bottle is filled (4.4 s at
     # 25 g/s) and placed: approach, initial grasp, lift, hold, adapt, hold, release, "placed".
@@ -81,43 +89,71 @@ def _parser() -> argparse.ArgumentParser:
         help="also pull down with this force (N; ramped over 1 s from 1 s after the first hold, "
         f"for 3 s; default {DEFAULT_PULL_WEIGHTS:g}x the empty object's weight, 0 = none)",
     )
-    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--seed", type=int, default=0, help="the simulated world's seed")
     hw = p.add_argument_group("hardware")
     hw.add_argument("--gripper-port", help="serial port of the EG2 gripper (RS-485 adapter)")
     hw.add_argument("--tactile-port", help="serial port of the tactile board")
+    add_profile_arg(hw, "eg2-4c2", "gripper profile")
     hw.add_argument(
-        "--profile",
-        default="eg2-4c2",
-        help="gripper profile: eg2-4c2 (Modbus RTU) or eg2-4b1 (its framed protocol); see "
-        "agpt.hardware.profiles",
+        "--max-force-n",
+        type=float,
+        help="grip force of set-point 1000 (N), as measured on this unit (default: the profile's)",
     )
-    hw.add_argument("--max-force-n", type=float, help="grip force of set-point 1000 (N), measured")
     # Driver timing and ride-through budgets: the [hardware] table of --config, these override it
     # (defaults: agpt.hardware.link.LinkConfig, sized for 16 ms USB latency timers).
-    hw.add_argument("--gripper-timeout-ms", type=float, help="reply timeout per try (40)")
-    hw.add_argument("--gripper-retries", type=int, help="retries after a timeout/CRC error (2)")
-    hw.add_argument("--gripper-budget-ms", type=float, help="wall-time cap per call (130)")
-    hw.add_argument("--miss-budget-ticks", type=int, help="ticks without a good read: FAULT (48)")
-    hw.add_argument("--stale-ms", type=float, help="gripper state this old: FAULT (300)")
-    hw.add_argument("--gripper-baud", type=int, default=115200)
-    hw.add_argument("--tactile-baud", type=int, default=921600)
-    hw.add_argument("--slave-id", type=int, default=1)
+    from agpt.hardware.link import LinkConfig
+
+    lk = LinkConfig()
+    hw.add_argument(
+        "--gripper-timeout-ms",
+        type=float,
+        help=f"reply timeout per try (default: {lk.attempt_timeout_ms:g})",
+    )
+    hw.add_argument(
+        "--gripper-retries",
+        type=int,
+        help=f"retries after a timeout/CRC error (default: {lk.retries})",
+    )
+    hw.add_argument(
+        "--gripper-budget-ms",
+        type=float,
+        help=f"wall-time cap per call (default: {lk.call_budget_ms:g})",
+    )
+    hw.add_argument(
+        "--miss-budget-ticks",
+        type=int,
+        help=f"ticks without a good read: FAULT (default: {lk.miss_budget_ticks})",
+    )
+    hw.add_argument(
+        "--stale-ms",
+        type=float,
+        help=f"gripper state this old: FAULT (default: {lk.stale_ms:g})",
+    )
+    hw.add_argument("--gripper-baud", type=int, default=115200, help="gripper serial baud rate")
+    hw.add_argument("--tactile-baud", type=int, default=921600, help="tactile board baud rate")
+    hw.add_argument("--slave-id", type=int, default=1, help="the gripper's bus address (slave id)")
     hw.add_argument("--object-width-mm", type=float, help="object width, for the pre-grasp opening")
     hw.add_argument(
         "--arm-port", help="arm link (agpt.hardware.arm_link): the controller moves the arm"
     )
+    add_logging_args(p)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    with command_logging("agpt-controller", args):
+        return _main(args)
+
+
+def _main(args: argparse.Namespace) -> int:
     if args.self_check:
         from agpt.cli.selfcheck import run
 
         try:
             return run(args.models)
         except ModelError as exc:
-            print(f"agpt-controller: error: {exc}", file=sys.stderr)
+            log.error("error: %s", exc)
             return 2
     try:
         cfg = load_config(args.config) if args.config else ControllerConfig()
@@ -130,7 +166,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run_sim(args, cfg, engine)
         return _run_hw(args, cfg, engine)
     except (ConfigError, ModelError, HardwareError, ValueError, RuntimeError) as exc:
-        print(f"agpt-controller: error: {exc}", file=sys.stderr)
+        log.error("error: %s", exc)
         return 2
 
 
@@ -144,7 +180,12 @@ def _install_sigint(ctrl: object) -> None:
 
 
 def _finish(
-    ctrl: object, summary: object, args: argparse.Namespace, name: str, log_path: Path
+    ctrl: object,
+    summary: object,
+    args: argparse.Namespace,
+    name: str,
+    log_path: Path,
+    disturbances: Sequence[DisturbanceSpan] = (),
 ) -> int:
     from agpt.control.loop import Controller
     from agpt.control.report import write_outputs
@@ -152,7 +193,15 @@ def _finish(
 
     assert isinstance(ctrl, Controller) and isinstance(summary, EpisodeSummary)
     print(summary.format())
-    paths = write_outputs(ctrl, summary, args.out, name, png=not args.no_png, log_path=log_path)
+    paths = write_outputs(
+        ctrl,
+        summary,
+        args.out,
+        name,
+        png=not args.no_png,
+        log_path=log_path,
+        disturbances=disturbances,
+    )
     for p in paths:
         print(f"wrote {p}")
     return 0 if summary.outcome != "fault" else 1
@@ -209,7 +258,10 @@ def _run_sim(args: argparse.Namespace, cfg: ControllerConfig, engine: object) ->
         )
     if viz is not None:
         viz.close()
-    return _finish(ctrl, summary, args, name, writer.path)
+    from agpt.control.viz import disturbance_spans, first_hold_s
+
+    spans = disturbance_spans(disturbances, first_hold_s(summary))
+    return _finish(ctrl, summary, args, name, writer.path, spans)
 
 
 def _run_hw(args: argparse.Namespace, cfg: ControllerConfig, engine: object) -> int:
@@ -230,9 +282,7 @@ def _run_hw(args: argparse.Namespace, cfg: ControllerConfig, engine: object) -> 
     assert isinstance(engine, TickEngine)
     if not args.gripper_port or not args.tactile_port:
         raise ValueError("--backend hw needs --gripper-port and --tactile-port (see agpt-ports)")
-    if args.profile not in PROFILES:
-        raise ValueError(f"unknown gripper profile {args.profile!r}; known: {sorted(PROFILES)}")
-    profile = PROFILES[args.profile]
+    profile = PROFILES[args.profile]  # argparse's choices are the registry's names
     if args.max_force_n is not None:
         profile = dataclasses.replace(profile, max_force_n=args.max_force_n)
     link = load_link_config(
@@ -244,6 +294,18 @@ def _run_hw(args: argparse.Namespace, cfg: ControllerConfig, engine: object) -> 
         stale_ms=args.stale_ms,
     )
     driver = EG2Config.from_ms(link.attempt_timeout_ms, link.retries, link.call_budget_ms)
+    log.info(
+        "gripper: %s, profile %s (%g mm stroke, %g N at force 1000), slave %d, %d baud",
+        args.gripper_port,
+        profile.name,
+        profile.stroke_mm,
+        profile.max_force_n,
+        args.slave_id,
+        args.gripper_baud,
+    )
+    log.info("tactile board: %s, %d baud", args.tactile_port, args.tactile_baud)
+    log.info("arm: %s", f"link on {args.arm_port}" if args.arm_port else "none (fixed)")
+    log.debug("link: %s", link)
     # The profile picks the driver: Modbus RTU (eg2-4c2) or the EG2-4B1's framed protocol.
     gripper = open_gripper(
         args.gripper_port,
@@ -275,6 +337,7 @@ def _run_hw(args: argparse.Namespace, cfg: ControllerConfig, engine: object) -> 
         gone = c.state is State.FAULT and backend.disconnected is not None
         return gone or bool(getattr(c, "_interrupted", False))
 
+    log.info("run log: %s", args.out / name)
     try:
         with RunLogWriter(ctrl, args.out / name, source="hw") as writer:
             try:
@@ -292,11 +355,14 @@ def _run_hw(args: argparse.Namespace, cfg: ControllerConfig, engine: object) -> 
     rc = _finish(ctrl, summary, args, name, writer.path)
     err = backend.disconnected
     if err is not None:
-        print(
-            f"agpt-controller: {err.device} port {err.port} went away ({err}); FAULT, "
-            f"on_fault={cfg.on_fault}, last command: {backend.last_command}; log and summary "
+        log.error(
+            "%s port %s went away (%s); FAULT, on_fault=%s, last command: %s; log and summary "
             "written",
-            file=sys.stderr,
+            err.device,
+            err.port,
+            err,
+            cfg.on_fault,
+            backend.last_command,
         )
         return 3
     return rc
