@@ -3,13 +3,17 @@
 disturbance suite: the truth bound with a reaction delay.
 
 The evaluation's truth bound (``agpt.eval.controllers.TRUTH_BOUND``) sees the load (weight,
-pulls, inertia) one frame late and holds ``margin`` (1.1) times the Coulomb minimum. A sensing
-controller learns of a load later than that: a skin sees a tug once it has moved the pads'
-pressure pattern above the readout's noise, or once the object slips. This tool runs the same
-truth-driven grip with ``reaction_delay_s`` and ``margin`` swept over a grid, on the suite's
-cases and the test objects, and reports per cell the drops below the physical limit, the drops
-in each chosen case, and the grip economy over the suite (mean and worst per-object grip over
-the minimum, as docs/report's "Grip economy")::
+pulls, presses) one frame late, the scenario's peak load over the next 0.1 s (what a force loop
+cannot follow: a vibration's cycle, a tug's rise), and holds ``margin`` (1.1) times the Coulomb
+minimum of it, up to one ceiling of 96 % of the object's force cap. A sensing controller learns
+of a load later than that: a skin sees a tug once it has moved the pads' pressure pattern above
+the readout's noise, or once the object slips. This tool runs the same truth-driven grip with
+``reaction_delay_s`` (the preview is seen as late) and ``margin`` swept over a grid, on the
+suite's cases and the test objects, and reports per cell the drops and crushes below 0.9 of the
+physical limit, the near-drops (held, slid more than 5 mm), the knife-edge runs (0.9-1.0 of the
+limit) apart, the drops in each chosen case, and the grip economy over the suite (mean and worst
+per-object grip over the need, the periodic cases' need at its per-cycle peak, as docs/report's
+"Grip economy")::
 
     python tools/reaction_bound.py                      # the grid below, docs/reaction_bound.md
     python tools/reaction_bound.py --cases pull_impulse_2w --delays-ms 0,25 --margins 1.3
@@ -34,8 +38,8 @@ from agpt.eval.suite import CASES, cases_by_name, suite_spec
 from agpt.progress import JobProgress
 from agpt.sim.catalog import resolve_objects
 
-DELAYS_MS = (0.0, 12.5, 25.0, 50.0, 75.0)
-MARGINS = (1.1, 1.3, 1.6, 2.0, 2.5, 3.0)
+DELAYS_MS = (0.0, 25.0, 50.0)
+MARGINS = (1.1, 1.3, 1.6, 2.0)
 #: Cases whose drops get their own column (beside the total over every case).
 SHOWN = ("pull_impulse_2w", "pull_ramp_4w", "vibration_2hz")
 
@@ -53,7 +57,7 @@ def main() -> int:
     ap.add_argument("--margins", default=",".join(f"{m:g}" for m in MARGINS))
     ap.add_argument("--cases", default="", help="comma-separated suite cases (default: all)")
     ap.add_argument("--objects", default="test", help="catalog: test, train or a TOML file")
-    ap.add_argument("--seeds", type=int, default=1, help="suite seeds per case")
+    ap.add_argument("--seeds", type=int, default=3, help="suite seeds per case")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--out", type=Path, default=Path("docs/reaction_bound.md"))
     ap.add_argument("--quiet", action="store_true")
@@ -83,23 +87,30 @@ def main() -> int:
     rows: list[dict[str, Any]] = []
     for k, (d, m) in enumerate(cells):
         rs = runs[k * per_cell : (k + 1) * per_cell]
-        below = [r for r in rs if r["below_limit"]]
+        within = [r for r in rs if r["load_class"] == "within"]
+        edge = [r for r in rs if r["load_class"] == "knife_edge"]
         e = economy(rs, "truth_bound")
         rows.append(
             {
                 "delay_ms": d,
                 "margin": m,
-                "below_limit_runs": len(below),
-                "drops": sum(1 for r in below if r["dropped"]),
-                "crushes": sum(1 for r in below if r["crushed"]),
+                "within_runs": len(within),
+                "drops": sum(1 for r in within if r["dropped"]),
+                "crushes": sum(1 for r in within if r["crushed"]),
+                "near_drops": sum(1 for r in within if r["near_drop"]),
+                "knife_edge_runs": len(edge),
+                "knife_edge_held": sum(1 for r in edge if not r["dropped"]),
                 "drops_by_case": {
-                    c.name: sum(1 for r in below if r["case"] == c.name and r["dropped"])
+                    c.name: sum(1 for r in within if r["case"] == c.name and r["dropped"])
                     for c in cases
                 },
-                "dropped": sorted(f"{r['case']}/{r['object']}" for r in below if r["dropped"]),
+                "dropped": sorted(
+                    f"{r['case']}/{r['object']}/{r['seed']}" for r in within if r["dropped"]
+                ),
+                "need_force_ratio": e["need_force_ratio"],
+                "worst_object": e["worst_need_object"],
+                "worst_force_ratio": e["worst_need_force_ratio"],
                 "mean_force_ratio": e["mean_force_ratio"],
-                "worst_object": e["worst_object"],
-                "worst_force_ratio": e["worst_force_ratio"],
                 "excess_force_n": e["excess_force_n"],
             }
         )
@@ -128,19 +139,22 @@ def main() -> int:
 
 def _markdown(meta: dict[str, Any], rows: list[dict[str, Any]], cases: list[str]) -> str:
     shown = [c for c in SHOWN if c in cases]
-    head = ["reaction delay", "margin", "drops (below limit)", *shown, "crushes"]
-    head += ["grip / minimum (mean)", "worst object", "excess N"]
+    head = ["reaction delay", "margin", "drops (within)", *shown, "crushes", "near-drops"]
+    head += ["knife-edge held", "grip / need (mean)", "worst object", "grip / minimum", "excess N"]
     out = [
         "# The truth bound with a reaction delay",
         "",
         f"Generated by `{meta['command']}` ({meta['runs']} runs, {meta['wall_s']:.0f} s). "
         "Method: tools/reaction_bound.py's docstring. Each row is the evaluation's truth-driven "
-        "grip (it sees the weight, the pulls and the inertia exactly) with the reaction delay "
-        "and margin of the row, over the suite's cases "
+        "grip (it sees the weight, the pulls and presses, and the scenario's peak load over the "
+        "next 0.1 s) with the reaction delay and margin of the row, over the suite's cases "
         f"({len(cases)}) on the objects {', '.join(meta['objects'])}, {meta['seeds']} seed(s). "
         "Delay 0 is the evaluation's truth bound: one frame (6.25 ms) before the grip acts. "
-        "Drops count the runs below the physical limit; grip / minimum is the mean normal force "
-        "over the minimum that holds, per object over the suite's runs, then over objects.",
+        "Drops, crushes and near-drops (held, slid more than 5 mm) count the runs below 0.9 of "
+        "the physical limit; the knife-edge runs (0.9-1.0 of it: the paperboard tea can's 1 W "
+        "pull and press) are counted apart. Grip / need is the mean normal force over the "
+        "minimum that holds (the vibrations' and shakes' at its per-cycle peak), per object over "
+        "the suite's runs, then over objects; grip / minimum the same over the mean need.",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
@@ -149,11 +163,14 @@ def _markdown(meta: dict[str, Any], rows: list[dict[str, Any]], cases: list[str]
         cells = [
             f"{r['delay_ms']:g} ms",
             f"{r['margin']:g}",
-            f"{r['drops']}/{r['below_limit_runs']}",
+            f"{r['drops']}/{r['within_runs']}",
             *(str(r["drops_by_case"][c]) for c in shown),
             str(r["crushes"]),
-            f"{r['mean_force_ratio']:.2f}",
+            str(r["near_drops"]),
+            f"{r['knife_edge_held']}/{r['knife_edge_runs']}",
+            f"{r['need_force_ratio']:.2f}",
             f"{r['worst_object']} {r['worst_force_ratio']:.2f}",
+            f"{r['mean_force_ratio']:.2f}",
             f"{r['excess_force_n']:.2f}",
         ]
         out.append("| " + " | ".join(cells) + " |")

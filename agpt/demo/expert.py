@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,15 +71,21 @@ class OperatorConfig:
     stable_slip_mm_s: float = 1.0
     slip_boost: float = 0.3  # extra squeeze fraction while slip is seen
     slip_seen_mm_s: float = 3.0
-    # Force set-point = this x the object's force cap (0.9 let spring transients cross the
-    # crush force of the thin plastic cups).
-    force_limit_fraction: float = 0.8
+    # The grip's ceiling, this x the object's force cap (the gripper's or the crush force),
+    # applied once: to the wanted force and to the device's force set-point. A person keeps
+    # well under a wall's give (0.87 let spring transients cross the crush force of the thin
+    # plastic cups).
+    force_limit_fraction: float = 0.776
     # Paper §III-B: "during demonstration, additional clamping is needed". The person knows
     # when the pull or pour is about to start (they coordinate with whoever disturbs) and adds
     # this fraction of squeeze from then until it is over.
     disturbance_clamp: tuple[float, float] = (0.2, 0.4)
     # A person extrapolates a load they see growing: aim at the need this far ahead.
     lookahead_s: float = 0.3
+    #: Teachers only: hold the scenario's peak load over this window ahead of what is seen
+    #: (the ``preview`` callable; 0 = none). A force loop cannot follow a vibration, a shake or
+    #: a tug, so a grip that knows the load holds the peak of the cycle it is in.
+    preview_s: float = 0.0
     need_rate_tau_s: float = 0.1
     command_speed: int = 1000  # device speed set-point: the operator's own rate limit shapes θ
     #: Careless only: squeeze this fraction of what the object needs, never react, and lift
@@ -123,8 +130,13 @@ class ScriptedExpert:
         config: OperatorConfig | None = None,
         frame_dt_s: float = 1.0 / 160.0,
         gripper: GripperProfile = EG2_SIM,
+        preview: Callable[[float, float], float] | None = None,
     ) -> None:
+        """``preview(t0_s, t1_s)``: the scenario's peak load on the grasp (N) over a window,
+        simulator truth (:meth:`agpt.sim.world.SimWorld.peak_grip_load_n`); read only when
+        ``config.preview_s`` > 0."""
         self.obj = obj
+        self._preview = preview
         self.config = c = config or OperatorConfig()
         self.rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xE3E7]))
         self.dt_s = frame_dt_s
@@ -177,6 +189,11 @@ class ScriptedExpert:
     def _target_force(self, seen: SimTruth) -> float:
         c = self.config
         need = self.required_force_n(seen)
+        if self._preview is not None and c.preview_s > 0.0:
+            # The load ahead of what is seen, from the same moment: a delayed teacher sees the
+            # coming cycle as late as it sees the present.
+            ahead = self._preview(seen.t_s, seen.t_s + c.preview_s)
+            need = max(need, ahead / (2.0 * self.obj.friction))
         if self.careless:
             # Judged once at the empty mass and never revised: "that should do".
             return max(0.05, self.fraction * need)
@@ -190,7 +207,7 @@ class ScriptedExpert:
             f *= 1.0 + self.clamp
         if seen.slip_velocity_mm_s > c.slip_seen_mm_s:
             f *= 1.0 + c.slip_boost
-        return float(np.clip(max(f, c.force_floor_n), 0.0, 0.97 * self.force_limit_n))
+        return float(np.clip(max(f, c.force_floor_n), 0.0, self.force_limit_n))
 
     def _mark(self, name: str, t_s: float) -> None:
         self.events.append(OperatorEvent(name, self._frame, t_s))
@@ -252,7 +269,7 @@ class ScriptedExpert:
             self.u = max(0.0, float(state.opening) - c.press_lead_units)
             upper = (1.0 + c.stable_band) * target
             if self.phase == "squeeze":
-                at_limit = target >= 0.95 * 0.97 * self.force_limit_n
+                at_limit = target >= 0.95 * self.force_limit_n
                 settled = 0.95 * target <= felt <= upper or (at_limit and felt >= 0.9 * target)
                 if settled and seen.slip_velocity_mm_s < c.stable_slip_mm_s:
                     self._stable_for += 1

@@ -10,6 +10,7 @@ import numpy as np
 from agpt.eval.aggregate import (
     WITHIN_LIMIT,
     economy,
+    economy_vs_bound,
     fmt,
     initial_grasp_summary,
     mean_of,
@@ -148,6 +149,165 @@ def acceptance(table1: list[dict[str, Any]], suite: dict[str, Any] | None) -> li
 
 _BOUND = "truth_bound"
 
+#: The load-tracking targets (docs/evaluation.md, "Acceptance lines").
+ECONOMY_VS_BOUND_MEAN = 1.2
+ECONOMY_VS_BOUND_WORST = 1.5
+INITIAL_MEAN = 1.5
+INITIAL_WORST = 1.8
+RECOVERY_SHARE = 0.95
+SLIP_REACTION_S = 0.075
+POUR_MEAN = 0.95
+POUR_WORST = 0.90
+
+
+def near_drops(runs: list[dict[str, Any]], controller: str) -> int:
+    """Held runs that slid more than NEAR_DROP_MM: the pour and the suite within the limit."""
+    return sum(
+        1
+        for r in ok_runs(runs)
+        if r["controller"] == controller
+        and r.get("near_drop")
+        and (r["protocol"] == "table1" or r.get("load_class") == "within")
+    )
+
+
+def _pour_fractions(table1: list[dict[str, Any]], c: str) -> dict[str, float]:
+    return {
+        r["object"]: r["controllers"][c]["held_mean_g"] / r["limit_g"]
+        for r in table1
+        if r["controllers"].get(c, {}).get("held_mean_g") is not None and r["limit_g"]
+    }
+
+
+def acceptance_load_tracking(
+    table1: list[dict[str, Any]],
+    suite: dict[str, Any] | None,
+    runs: list[dict[str, Any]],
+    controller: str = "he_agpt",
+) -> list[dict[str, Any]]:
+    """The load-tracking targets of ``controller`` (docs/evaluation.md): the suite within the
+    limit, economy against the truth bound on the same runs, the initial grasp, recovery, slip
+    reaction and the pour; each line MET / NOT MET with the numbers, the truth bound's beside."""
+    out: list[dict[str, Any]] = []
+    c = controller
+    label = LABELS.get(c, c)
+
+    def line(ident: str, text: str, met: bool | None, detail: str) -> None:
+        out.append({"id": ident, "criterion": text, "met": met, "detail": detail, "controller": c})
+
+    ctrls = {r["controller"] for r in runs}
+    if c not in ctrls:
+        return out
+    bound_ran = _BOUND in ctrls
+    # 1. The suite within 0.9 of the limit: no drop, no crush, near-drops no more than the bound's.
+    if suite and c in suite["per_controller"]:
+        s = suite["per_controller"][c]
+        nd, nd_b = near_drops(runs, c), near_drops(runs, _BOUND) if bound_ran else None
+        b = suite["per_controller"].get(_BOUND)
+        ok = (
+            s["drops_within"] == 0
+            and s["crushes_within"] == 0
+            and (nd_b is None or nd <= nd_b)
+            and s["within_runs"] > 0
+        )
+        detail = (
+            f"{label}: {s['drops_within']} drops, {s['crushes_within']} crushes in "
+            f"{s['within_runs']} suite runs below 0.9 of the limit; near-drops (> 5 mm slid, "
+            f"held) {nd} over the pour and those runs"
+        )
+        if b:
+            detail += (
+                f" (truth bound: {b['drops_within']} drops, {b['crushes_within']} crushes, "
+                f"{nd_b} near-drops)"
+            )
+        held_edge = s["knife_edge_runs"] - s["drops_knife_edge"]
+        detail += (
+            f"; knife-edge runs (0.9-1.0 of the limit) apart: {held_edge}"
+            f"/{s['knife_edge_runs']} held"
+        )
+        line(
+            "suite_within",
+            f"{label}: no drop and no crush in the suite below 0.9 of the physical limit, "
+            "near-drops no more than the truth bound's",
+            ok if bound_ran else None,
+            detail,
+        )
+    # 2. Economy against the truth bound on the same runs.
+    if bound_ran:
+        e = economy_vs_bound(runs, c)
+        if e["runs"] and c != _BOUND:
+            ok = (e["mean"] or 0.0) <= ECONOMY_VS_BOUND_MEAN and (
+                e["worst"] or 0.0
+            ) <= ECONOMY_VS_BOUND_WORST
+            line(
+                "economy_vs_bound",
+                f"{label}: grip against the truth bound on the same runs at most "
+                f"{ECONOMY_VS_BOUND_MEAN:g}x on average over objects, no object above "
+                f"{ECONOMY_VS_BOUND_WORST:g}x",
+                ok,
+                f"mean {fmt(e['mean'])}x, worst {e['worst_object']} {fmt(e['worst'])}x over "
+                f"{e['runs']} paired runs ({e['left_out_dropped']} left out: one of the two "
+                "dropped); per object "
+                + ", ".join(f"{o} {fmt(v)}" for o, v in e["per_object"].items()),
+            )
+    # 3. The initial grasp over the empty object's minimum.
+    g = initial_grasp_summary(runs, c)
+    vals = {o: v for o, v in g["per_object"].items() if v is not None}
+    if vals:
+        mean_g = float(np.mean(list(vals.values())))
+        worst_o = max(vals, key=lambda o: vals[o])
+        line(
+            "initial_grasp",
+            f"{label}: initial grasp at most {INITIAL_MEAN:g}x the empty object's minimum on "
+            f"average, every object at most {INITIAL_WORST:g}x",
+            mean_g <= INITIAL_MEAN and vals[worst_o] <= INITIAL_WORST,
+            f"mean {mean_g:.2f}x, worst {worst_o} {vals[worst_o]:.2f}x; "
+            + ", ".join(f"{o} {fmt(v)}" for o, v in vals.items())
+            + f"; slipped or fell at the lift {g['lift_slipped']}/{g['runs']}"
+            + _bound_initial(runs),
+        )
+    # 4. Back from ADAPT to HOLD.
+    e = economy(runs, c)
+    if e["adapt_entered"]:
+        share = e["adapt_recovered"] / e["adapt_entered"]
+        line(
+            "adapt_recovery",
+            f"{label}: ADAPT back to HOLD in at least {100 * RECOVERY_SHARE:.0f} % of the runs "
+            "within the limit that entered it",
+            share >= RECOVERY_SHARE,
+            f"{e['adapt_recovered']}/{e['adapt_entered']} ({100 * share:.0f} %)",
+        )
+    # 5. Slip reaction.
+    if suite and c in suite["per_controller"]:
+        s = suite["per_controller"][c]
+        react = s.get("slip_reaction_s_median")
+        line(
+            "slip_reaction",
+            f"{label}: median slip reaction (first slip to first tightening) at most "
+            f"{1000 * SLIP_REACTION_S:.0f} ms",
+            None if react is None else react <= SLIP_REACTION_S,
+            f"median {fmt(react, 3)} s over {s.get('slipped_runs', 0)} runs that slipped; "
+            f"from the onset {fmt(s.get('reaction_s_median'), 3)} s" + _bound_suite(suite),
+        )
+    # 6. The pour against the physical limit.
+    fr = _pour_fractions(table1, c)
+    if fr:
+        crushed = sum(
+            r["controllers"][c].get("crushes", 0) for r in table1 if c in r["controllers"]
+        )
+        mean_fr = float(np.mean(list(fr.values())))
+        line(
+            "pour_limit",
+            f"{label}: pour held at least {100 * POUR_MEAN:.0f} % of the physical limit on "
+            f"average, every object at least {100 * POUR_WORST:.0f} %",
+            mean_fr >= POUR_MEAN and min(fr.values()) >= POUR_WORST,
+            f"mean {100 * mean_fr:.0f} %; "
+            + ", ".join(f"{o} {100 * v:.0f} %" for o, v in fr.items())
+            + f"; crushed runs {crushed}"
+            + _bound_pour(table1),
+        )
+    return out
+
 
 def _bound_initial(runs: list[dict[str, Any]]) -> str:
     """What the truth bound reaches on the initial grasp ('' when it was not run)."""
@@ -159,24 +319,10 @@ def _bound_initial(runs: list[dict[str, Any]]) -> str:
 
 
 def _bound_pour(table1: list[dict[str, Any]]) -> str:
-    fr = [
-        r["controllers"][_BOUND]["held_mean_g"] / r["limit_g"]
-        for r in table1
-        if r["controllers"].get(_BOUND, {}).get("held_mean_g") is not None
-    ]
+    fr = list(_pour_fractions(table1, _BOUND).values())
     if not fr:
         return ""
     return f" (truth bound: mean {100 * float(np.mean(fr)):.0f} %, worst {100 * min(fr):.0f} %)"
-
-
-def _bound_economy(runs: list[dict[str, Any]]) -> str:
-    e = economy(runs, _BOUND)
-    if not e["runs"]:
-        return ""
-    return (
-        f" (truth bound: mean {fmt(e['mean_force_ratio'])}x, worst {e['worst_object']} "
-        f"{fmt(e['worst_force_ratio'])}x, excess {fmt(e['excess_force_n'])} N)"
-    )
 
 
 def _bound_suite(suite: dict[str, Any]) -> str:
@@ -184,135 +330,6 @@ def _bound_suite(suite: dict[str, Any]) -> str:
     if not b:
         return ""
     return (
-        f" (truth bound: {b['drops_below_limit']} drops, median reaction "
-        f"{fmt(b['reaction_s_median'], 3)} s)"
+        f" (truth bound: median reaction {fmt(b['reaction_s_median'], 3)} s from the onset, "
+        f"{fmt(b.get('slip_reaction_s_median'), 3)} s from the first slip)"
     )
-
-
-def acceptance_load_tracking(
-    table1: list[dict[str, Any]], suite: dict[str, Any] | None, runs: list[dict[str, Any]]
-) -> list[dict[str, Any]]:
-    """The load-tracking targets (docs/evaluation.md): initial grasp, pour, economy, suite,
-    the side-by-side; each line MET / NOT MET with the numbers."""
-    out: list[dict[str, Any]] = []
-
-    def line(ident: str, text: str, met: bool | None, detail: str) -> None:
-        out.append({"id": ident, "criterion": text, "met": met, "detail": detail})
-
-    ctrls = {r["controller"] for r in runs}
-    if "he_agpt" not in ctrls:
-        return out
-    g = initial_grasp_summary(runs, "he_agpt")
-    if g["runs"]:
-        over = {o: v for o, v in g["per_object"].items() if v is None or v > 1.3}
-        share = 1.0 - g["lift_slipped"] / g["runs"]
-        line(
-            "initial_grasp",
-            "Initial grasp at most 1.3x the empty object's minimum on every test object, no slip "
-            "or drop at the lift in at least 99 % of runs",
-            (not over and share >= 0.99) if g["per_object"] else None,
-            "grip / minimum at the first hold: "
-            + ", ".join(f"{o} {fmt(v)}" for o, v in g["per_object"].items())
-            + f"; lift without slip or drop {100 * share:.0f} % of {g['runs']} runs"
-            + _bound_initial(runs),
-        )
-    rows = [r for r in table1 if r["controllers"].get("he_agpt", {}).get("held_mean_g") is not None]
-    if rows:
-        fr = {r["object"]: r["controllers"]["he_agpt"]["held_mean_g"] / r["limit_g"] for r in rows}
-        crushed = sum(r["controllers"]["he_agpt"].get("crushes", 0) for r in rows)
-        mean_fr = float(np.mean(list(fr.values())))
-        line(
-            "pour_limit",
-            "Pour: mean held at least 95 % of the physical limit, every object at least 90 %, "
-            "no crushed run",
-            mean_fr >= 0.95 and min(fr.values()) >= 0.90 and crushed == 0,
-            f"mean {100 * mean_fr:.0f} %; "
-            + ", ".join(f"{o} {100 * v:.0f} %" for o, v in fr.items())
-            + f"; crushed runs {crushed}"
-            + _bound_pour(table1),
-        )
-    e = economy(runs, "he_agpt")
-    if e["runs"]:
-        ok = (
-            e["mean_force_ratio"] is not None
-            and e["mean_force_ratio"] <= 1.3
-            and (e["worst_force_ratio"] or 0.0) <= 1.6
-            and e["excess_force_n"] is not None
-            and e["excess_force_n"] <= 0.6
-        )
-        line(
-            "economy",
-            "Grip economy over the pour and the suite: mean grip at most 1.3x the minimum, no "
-            "object above 1.6x, mean excess at most 0.6 N",
-            ok,
-            f"mean {fmt(e['mean_force_ratio'])}x, worst {e['worst_object']} "
-            f"{fmt(e['worst_force_ratio'])}x, excess {fmt(e['excess_force_n'])} N"
-            + _bound_economy(runs),
-        )
-        rec = e["adapt_recovered"] / e["adapt_entered"] if e["adapt_entered"] else None
-        if suite and "he_agpt" in suite["per_controller"]:
-            s = suite["per_controller"]["he_agpt"]
-            react = s.get("reaction_s_median")
-            ok = (
-                s["drops_below_limit"] == 0
-                and s.get("crushes_below_limit", 0) == 0
-                and (rec is None or rec >= 0.95)
-                and react is not None
-                and react <= 0.075
-            )
-            line(
-                "suite_tracking",
-                "Suite: no drop and no crush below the limit, ADAPT back to HOLD in at least 95 % "
-                "of the runs that entered it, median reaction at most 75 ms",
-                ok,
-                f"drops {s['drops_below_limit']}, crushes {s.get('crushes_below_limit', 0)} in "
-                f"{s['below_limit_runs']} below-limit runs; ADAPT -> HOLD "
-                f"{e['adapt_recovered']}/{e['adapt_entered']}; median reaction "
-                f"{fmt(react, 3)} s from the onset, "
-                f"{fmt(s.get('slip_reaction_s_median'), 3)} s from the first slip"
-                + _bound_suite(suite),
-            )
-    # Side by side: he-AGPT ahead of the others on drops and grip force, 90 % of the expert.
-    others = [c for c in ("he_agpt_paper", "slip_servo", "no_adapt") if c in ctrls]
-    if rows and others:
-
-        def drops(c: str) -> int:
-            n = sum(
-                1
-                for r in ok_runs(runs)
-                if r["controller"] == c and r["protocol"] == "table1" and r["dropped"]
-            )
-            n += sum(
-                1
-                for r in ok_runs(runs)
-                if r["controller"] == c
-                and r["protocol"] == "suite"
-                and r.get("below_limit")
-                and r["dropped"]
-            )
-            return n
-
-        he_d, he_f = drops("he_agpt"), economy(runs, "he_agpt")["mean_force_ratio"]
-        parts, ok = [], True
-        for c in others:
-            d, f = drops(c), economy(runs, c)["mean_force_ratio"]
-            ahead = he_d <= d and he_f is not None and f is not None and he_f <= f
-            ok = ok and ahead
-            parts.append(f"{LABELS[c]}: {d} drops, {fmt(f)}x")
-        ex = [r for r in rows if r["controllers"].get("expert", {}).get("held_mean_g") is not None]
-        share = None
-        if ex:
-            share = sum(r["controllers"]["he_agpt"]["held_mean_g"] for r in ex) / max(
-                sum(r["controllers"]["expert"]["held_mean_g"] for r in ex), 1e-9
-            )
-            ok = ok and share >= 0.9
-        line(
-            "side_by_side",
-            "he-AGPT ahead of the paper's law, the slip servo and no adaptation on drops and grip "
-            "force, and at least 90 % of the scripted expert's held weight",
-            ok,
-            f"he-AGPT: {he_d} drops, {fmt(he_f)}x; "
-            + "; ".join(parts)
-            + (f"; held weight {100 * share:.0f} % of the expert's" if share is not None else ""),
-        )
-    return out

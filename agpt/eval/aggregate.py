@@ -111,7 +111,18 @@ def aggregate_suite(runs: list[dict[str, Any]], controllers: Iterable[str]) -> d
         below = [r for r in ok if r.get("below_limit")]
         above = [r for r in ok if not r.get("below_limit")]
         reactions = [r.get("reaction_s") for r in below]
+        within = [r for r in ok if _load_class(r) == "within"]
+        edge = [r for r in ok if _load_class(r) == "knife_edge"]
         per_controller[c] = {
+            # The classes of run by load over the physical limit (agpt.eval.metrics.load_class).
+            "within_runs": len(within),
+            "drops_within": sum(1 for r in within if not r["success"]),
+            "crushes_within": sum(1 for r in within if r["crushed"]),
+            "near_drops_within": sum(1 for r in within if r.get("near_drop")),
+            "knife_edge_runs": len(edge),
+            "drops_knife_edge": sum(1 for r in edge if not r["success"]),
+            "crushes_knife_edge": sum(1 for r in edge if r["crushed"]),
+            "near_drops_knife_edge": sum(1 for r in edge if r.get("near_drop")),
             "runs": len(cr),
             "errors": len(cr) - len(ok),
             "below_limit_runs": len(below),
@@ -129,6 +140,7 @@ def aggregate_suite(runs: list[dict[str, Any]], controllers: Iterable[str]) -> d
             "slip_mm_median": rnd(median_of(r.get("slip_mm") for r in below)),
             "slip_mm_mean": rnd(mean_of(r.get("slip_mm") for r in below)),
             "mean_force_ratio": rnd(mean_of(r.get("mean_force_ratio") for r in below)),
+            "need_force_ratio": rnd(mean_of(r.get("need_force_ratio") for r in below)),
             "peak_force_ratio": rnd(mean_of(r.get("peak_force_ratio") for r in below)),
             "after_force_ratio": rnd(mean_of(r.get("after_force_ratio") for r in below)),
             "reaction_s_median": rnd(median_of(reactions), 4),
@@ -145,10 +157,89 @@ def aggregate_suite(runs: list[dict[str, Any]], controllers: Iterable[str]) -> d
                 "success": sum(1 for r in cc if r["success"]),
                 "success_below_limit": sum(1 for r in cb if r["success"]),
                 "mean_force_ratio": rnd(mean_of(r.get("mean_force_ratio") for r in cc)),
+                "cycle_peak_force_ratio": rnd(mean_of(r.get("cycle_peak_force_ratio") for r in cc)),
+                "near_drops": sum(1 for r in cc if r.get("near_drop")),
                 "slip_mm_median": rnd(median_of(r.get("slip_mm") for r in cc)),
                 "reaction_s_median": rnd(median_of(r.get("reaction_s") for r in cc), 4),
             }
     return {"per_controller": per_controller, "per_case": per_case}
+
+
+def _load_class(r: dict[str, Any]) -> str:
+    """A suite run's load class; results written before the classes existed count by
+    ``below_limit`` alone (within or above)."""
+    c = r.get("load_class")
+    if c is not None:
+        return str(c)
+    return "within" if r.get("below_limit") else "above"
+
+
+def knife_edge(runs: list[dict[str, Any]], controllers: Iterable[str]) -> list[dict[str, Any]]:
+    """The knife-edge suite runs (0.9-1.0 of the limit), one row per object, case and seed, with
+    what each controller did there: ``outcome`` and slip (mm)."""
+    rows: dict[tuple[str, str, int], dict[str, Any]] = {}
+    wanted = set(controllers)
+    for r in ok_runs(runs):
+        if r["protocol"] != "suite" or _load_class(r) != "knife_edge":
+            continue
+        if r["controller"] not in wanted:
+            continue
+        key = (r["object"], r["case"], int(r["seed"]))
+        row = rows.setdefault(
+            key,
+            {
+                "object": key[0],
+                "case": key[1],
+                "seed": key[2],
+                "load_fraction": r.get("load_fraction"),
+                "controllers": {},
+            },
+        )
+        outcome = r["outcome"] + (" (near-drop)" if r.get("near_drop") else "")
+        row["controllers"][r["controller"]] = {"outcome": outcome, "slip_mm": r.get("slip_mm")}
+    return [rows[k] for k in sorted(rows)]
+
+
+def _pair_key(r: dict[str, Any]) -> tuple[str, str, str, int]:
+    return (r["protocol"], r["case"], r["object"], int(r["seed"]))
+
+
+def economy_vs_bound(
+    runs: list[dict[str, Any]], controller: str, bound: str = "truth_bound"
+) -> dict[str, Any]:
+    """Grip against the truth bound on the same run: per run the controller's mean grip over the
+    bound's mean grip on the same object, case and seed (the pour and the suite within the
+    limit); runs where either dropped are left out and counted. The headline is the mean over
+    objects of the per-object mean, with the worst object."""
+    ok = ok_runs(runs)
+    ref = {
+        _pair_key(r): r
+        for r in ok
+        if r["controller"] == bound and (r["protocol"] == "table1" or r.get("below_limit"))
+    }
+    per_obj: dict[str, list[float]] = {}
+    left_out = unpaired = 0
+    for r in ok:
+        if r["controller"] != controller or not (r["protocol"] == "table1" or r.get("below_limit")):
+            continue
+        b = ref.get(_pair_key(r))
+        if b is None:
+            unpaired += 1
+            continue
+        if r["dropped"] or b["dropped"] or not r.get("mean_force_n") or not b.get("mean_force_n"):
+            left_out += 1
+            continue
+        per_obj.setdefault(r["object"], []).append(r["mean_force_n"] / b["mean_force_n"])
+    obj_means = {o: float(np.mean(v)) for o, v in per_obj.items()}
+    return {
+        "runs": sum(len(v) for v in per_obj.values()),
+        "left_out_dropped": left_out,
+        "unpaired": unpaired,
+        "per_object": {o: rnd(v) for o, v in sorted(obj_means.items())},
+        "mean": rnd(mean_of(obj_means.values())),
+        "worst_object": max(obj_means, key=lambda o: obj_means[o]) if obj_means else None,
+        "worst": rnd(max(obj_means.values())) if obj_means else None,
+    }
 
 
 def fmt(x: Any, nd: int = 2, unit: str = "") -> str:
@@ -176,10 +267,15 @@ def economy(runs: list[dict[str, Any]], controller: str) -> dict[str, Any]:
         if r["controller"] == controller and (r["protocol"] == "table1" or r.get("below_limit"))
     ]
     per_obj: dict[str, list[float]] = {}
+    per_need: dict[str, list[float]] = {}
     for r in rs:
         if r.get("mean_force_ratio") is not None:
             per_obj.setdefault(r["object"], []).append(float(r["mean_force_ratio"]))
+        need = r.get("need_force_ratio", r.get("mean_force_ratio"))
+        if need is not None:
+            per_need.setdefault(r["object"], []).append(float(need))
     obj_means = {o: float(np.mean(v)) for o, v in per_obj.items()}
+    need_means = {o: float(np.mean(v)) for o, v in per_need.items()}
     # Recovery counts the runs whose load stayed within the physical limit: a pour past what the
     # pads hold at the object's force cap (full > limit) ends in a drop whatever the controller
     # does, so it has no "after the pour" to recover in.
@@ -189,6 +285,10 @@ def economy(runs: list[dict[str, Any]], controller: str) -> dict[str, Any]:
         "mean_force_ratio": rnd(mean_of(obj_means.values())),
         "worst_object": max(obj_means, key=lambda o: obj_means[o]) if obj_means else None,
         "worst_force_ratio": rnd(max(obj_means.values())) if obj_means else None,
+        # The same with the periodic cases' need at its per-cycle peak (need_force_ratio).
+        "need_force_ratio": rnd(mean_of(need_means.values())),
+        "worst_need_object": max(need_means, key=lambda o: need_means[o]) if need_means else None,
+        "worst_need_force_ratio": rnd(max(need_means.values())) if need_means else None,
         "excess_force_n": rnd(mean_of(r.get("excess_force_n") for r in rs)),
         "adapt_entered": len(entered),
         "adapt_recovered": sum(1 for r in entered if r.get("recovered")),

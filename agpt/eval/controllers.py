@@ -26,12 +26,18 @@ Kind = Literal["controller", "slip_servo", "expert"]
 #: The models of the paper's literal law live in this subdirectory of the models directory.
 PAPER_MODELS_SUBDIR = "paper"
 
+#: The truth bound's ceiling: this fraction of the object's force cap (the crush force of a thin
+#: wall, else the gripper's 20 N), applied once. The crush latch fires at the cap; the 4 % leave
+#: room for the pad springs' overshoot when the set-point steps (docs/evaluation.md).
+TRUTH_BOUND_CEILING = 0.96
+
 #: The best a truth-driven grip reaches on this simulator and gripper: the scripted expert with
-#: the least human margin, no reaction delay beyond one frame, no perception noise, no
-#: anticipation of the disturbance, a fast force loop both ways, no force floor of its own and
-#: the force cap up to 95 % of the crush force. It sees the load (weight, pulls, inertia)
-#: exactly; what it still misses is what the gripper's force dynamics and one frame of delay
-#: cannot follow (docs/evaluation.md, "Controllers").
+#: the least human margin, no reaction delay beyond one frame, no perception noise, a fast
+#: force loop both ways, no force floor of its own and the ceiling above. It sees the load
+#: (weight, pulls, presses) one frame late and, what a force loop cannot follow, the peak load
+#: of the scenario over the next ``preview_s`` (a vibration's or a shake's cycle, a tug's
+#: rise): a grip that tracks the mean need of a vibration lets a light object fall, so that is
+#: not a bound (docs/evaluation.md, "Controllers").
 TRUTH_BOUND = OperatorConfig(
     reaction_delay_s=(0.0, 0.0),
     margin=(1.1, 1.1),
@@ -40,8 +46,14 @@ TRUTH_BOUND = OperatorConfig(
     tighten_tau_s=0.02,
     loosen_tau_s=0.05,
     loosen_hold_tau_s=0.05,
-    force_limit_fraction=0.95,
+    force_limit_fraction=TRUTH_BOUND_CEILING,
     force_floor_n=0.02,  # one force unit: no floor of its own
+    lookahead_s=0.0,  # the preview sees the load ahead; no extrapolation on top
+    preview_s=0.1,
+    # It feels a slip as soon as the object moves: under a vertical shake the fingers' servo
+    # rings and the pads' normal force swings about the set-point, and a heavy stiff bottle
+    # crept 10 mm at 3 mm/s without it (the sauce bottle's shake_vertical_3hz).
+    slip_seen_mm_s=0.5,
 )
 
 

@@ -27,6 +27,17 @@
   holds the object then, and whether it slipped (> 1 mm) or fell by then.
 * **excess force** -- mean (grip − minimum) over the window, N; **recovery** -- a run that
   entered ADAPT was held in HOLD again afterwards.
+* **near-drop** -- a run counted as held whose object slid more than ``NEAR_DROP_MM`` in the
+  fingers (from the onset in the suite, from the first hold in the pour): held by luck, not by
+  the grip.
+* **load class** (suite) -- the case's peak load over the physical limit ``2 mu F_cap``: below
+  ``KNIFE_EDGE`` of it a run is *within* (the no-drop, no-crush criterion), from there to 1.0
+  *knife-edge* (holding it asks to know the crush force within a few per cent; reported apart),
+  above 1.0 *above* (no controller holds it).
+* **cycle-peak need** (vibration and shake cases) -- the minimum ``load / 2 mu`` at its peak in
+  each cycle of the disturbance, held over that cycle: a grip cannot follow a 8 or 25 Hz load,
+  so the ratio ``cycle_peak_force_ratio`` charges it only for the peak it must hold.
+  ``need_force_ratio`` is that ratio on the periodic cases and ``mean_force_ratio`` elsewhere.
 """
 
 from __future__ import annotations
@@ -42,6 +53,21 @@ if TYPE_CHECKING:
     from agpt.eval.spec import RunSpec, Series
 
 _EPS = 1e-9
+
+
+#: Runs whose peak load is below this fraction of the physical limit are *within* it.
+KNIFE_EDGE = 0.9
+#: A held run whose object slid more than this in the fingers is a near-drop (the drop latch
+#: is at 15 mm).
+NEAR_DROP_MM = 5.0
+
+
+def load_class(fraction: float) -> str:
+    """``"within"`` (below ``KNIFE_EDGE`` of the limit), ``"knife_edge"`` (up to the limit) or
+    ``"above"``."""
+    if fraction < KNIFE_EDGE:
+        return "within"
+    return "knife_edge" if fraction <= 1.0 + 1e-9 else "above"
 
 
 def _r(x: float | None, nd: int = 4) -> float | None:
@@ -182,6 +208,29 @@ def force_ratios(
     return mean_ratio, peak_ratio, float(normal.mean()), float(normal.max())
 
 
+def cycle_peak_need_n(
+    s: Series, mask: np.ndarray, friction: float, onset_s: float, period_hz: float
+) -> np.ndarray:
+    """Per tick of ``mask``: the minimum grip (load / 2 mu) at its peak over the disturbance
+    cycle the tick is in (cycles of ``1 / period_hz`` from ``onset_s``)."""
+    need = s.load_n[mask] / (2.0 * friction)
+    cycle = np.floor((s.t_s[mask] - onset_s) * period_hz).astype(np.int64)
+    out: np.ndarray = need.copy()
+    for c in np.unique(cycle).tolist():
+        sel = cycle == c
+        out[sel] = need[sel].max()
+    return out
+
+
+def slip_since_mm(s: Series, k0: int) -> float:
+    """How far the object slid in the fingers from tick ``k0`` to the drop (or the end)."""
+    kd = drop_index(s)
+    k1 = kd + 1 if kd is not None else s.slip_mm.size
+    if k1 <= k0:
+        return 0.0
+    return max(0.0, float(s.slip_mm[k0:k1].max() - s.slip_mm[k0]))
+
+
 def _common(s: Series) -> dict[str, Any]:
     held = held_mask(s)
     gone = dropped_mask(s)
@@ -262,12 +311,19 @@ def pour_metrics(s: Series, spec: RunSpec) -> dict[str, Any]:
         out.update(mean_force_ratio=None, peak_force_ratio=None, mean_force_n=None)
         out.update(peak_force_n=None, reaction_s=None, water_at_drop_g=None, excess_force_n=None)
         out.update(initial_force_ratio=None, lift_slipped=True)
+        out.update(slip_mm=None, near_drop=False, need_force_ratio=None)
         return out
     onset = s.t_hold_s + spec.window_s[0]
     window = (s.t_s >= onset) & gripped_mask(s)
     mean_r, peak_r, mean_n, peak_n = force_ratios(s, window, obj.friction)
     drop_idx = np.flatnonzero(dropped_mask(s))
+    slip = slip_since_mm(s, int(np.searchsorted(s.t_s, s.t_hold_s)))
     out.update(initial_grasp(s, obj.friction))
+    out.update(
+        slip_mm=round(slip, 3),
+        near_drop=bool(not out["dropped"] and slip > NEAR_DROP_MM),
+        need_force_ratio=_r(mean_r, 3),
+    )
     out.update(
         excess_force_n=_r(excess_force_n(s, window, obj.friction), 3),
         mean_force_ratio=_r(mean_r, 3),
@@ -289,28 +345,30 @@ def suite_metrics(s: Series, spec: RunSpec) -> dict[str, Any]:
         out.update(slip_mm=None, mean_force_ratio=None, peak_force_ratio=None)
         out.update(after_force_ratio=None)
         out.update(mean_force_n=None, peak_force_n=None, reaction_s=None, excess_force_n=None)
-        out["slip_reaction_s"] = None
+        out.update(slip_reaction_s=None, near_drop=False)
+        out.update(cycle_peak_force_ratio=None, need_force_ratio=None)
         return out
     onset = s.t_hold_s + spec.window_s[0]
     end = s.t_hold_s + spec.window_s[1]
     k_on = np.flatnonzero(s.t_s >= onset)
-    slip = 0.0
-    if k_on.size:
-        k0 = int(k_on[0])
-        kd = drop_index(s)
-        k1 = kd + 1 if kd is not None else s.slip_mm.size  # slip up to the drop
-        if k1 > k0:
-            slip = float(s.slip_mm[k0:k1].max() - s.slip_mm[k0])
+    slip = slip_since_mm(s, int(k_on[0])) if k_on.size else 0.0
     kd = drop_index(s)
     out["dropped_before_onset"] = kd is not None and float(s.t_s[kd]) < onset
     window = (s.t_s >= onset) & (s.t_s < end) & gripped_mask(s)
     mean_r, peak_r, mean_n, peak_n = force_ratios(s, window, spec.obj.friction)
+    cycle_r = None
+    if spec.period_hz > 0.0 and window.any():
+        env = cycle_peak_need_n(s, window, spec.obj.friction, onset, spec.period_hz)
+        cycle_r = float(s.normal_n[window].mean()) / float(env.mean()) if env.mean() > 0 else None
     # Where the grip settles once the disturbance is over: the last AFTER_WINDOW_S of the run.
     after = (s.t_s >= end + spec.settle_s - AFTER_WINDOW_S) & gripped_mask(s)
     out.update(
         after_force_ratio=_r(force_ratios(s, after, spec.obj.friction)[0], 3),
         excess_force_n=_r(excess_force_n(s, window, spec.obj.friction), 3),
         slip_mm=round(max(0.0, slip), 3),
+        near_drop=bool(out["success"] and slip > NEAR_DROP_MM),
+        cycle_peak_force_ratio=_r(cycle_r, 3),
+        need_force_ratio=_r(cycle_r if cycle_r is not None else mean_r, 3),
         mean_force_ratio=_r(mean_r, 3),
         peak_force_ratio=_r(peak_r, 3),
         mean_force_n=_r(mean_n, 3),

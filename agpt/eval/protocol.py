@@ -247,7 +247,13 @@ def _run_expert(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
         config = replace(config or OperatorConfig(), **dict(spec.operator_config))
     world = SimWorld(spec.obj, seed=spec.seed, approach_mm=0.0)
     world.connect()
-    op = ScriptedExpert(spec.obj, seed=spec.seed, config=config, frame_dt_s=world.frame_dt_s)
+    op = ScriptedExpert(
+        spec.obj,
+        seed=spec.seed,
+        config=config,
+        frame_dt_s=world.frame_dt_s,
+        preview=world.peak_grip_load_n,  # read only by a teacher with preview_s > 0
+    )
     n_max = int(spec.max_duration_s / world.frame_dt_s) + 2
     cols = {
         name: np.zeros(n_max)
@@ -359,7 +365,7 @@ def _run_expert(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
 # -- one run -------------------------------------------------------------------------------------
 def run_spec(spec: RunSpec) -> dict[str, Any]:
     """Run one spec (in this process) and return its flat result dict."""
-    from agpt.eval.metrics import pour_metrics, suite_metrics
+    from agpt.eval.metrics import load_class, pour_metrics, suite_metrics
 
     if spec.controller not in CONTROLLERS:
         raise ValueError(
@@ -389,6 +395,8 @@ def run_spec(spec: RunSpec) -> dict[str, Any]:
     if not spec.pour:
         result["peak_load_n"] = round(spec.peak_load_n, 4)
         result["below_limit"] = spec.below_limit
+        result["load_fraction"] = round(spec.load_fraction, 4)
+        result["load_class"] = load_class(spec.load_fraction)
     if spec.keep_series:
         result["series"] = series.downsample(4)
     return result

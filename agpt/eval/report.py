@@ -21,11 +21,13 @@ from agpt.eval.aggregate import (
     aggregate_suite,
     aggregate_table1,
     economy,
+    economy_vs_bound,
     fmt,
     initial_grasp_summary,
+    knife_edge,
 )
 from agpt.eval.controllers import CONTROLLERS, LABELS
-from agpt.eval.metrics import AFTER_WINDOW_S
+from agpt.eval.metrics import AFTER_WINDOW_S, KNIFE_EDGE, NEAR_DROP_MM
 from agpt.eval.plots import plot_suite, plot_table1, plot_typical
 from agpt.eval.suite import SETTLE_S as SUITE_SETTLE_S
 
@@ -80,14 +82,29 @@ def _economy_lines(runs: list[dict[str, Any]], ctrls: list[str]) -> list[str]:
         )
     lines += ["", "## Grip economy and recovery", ""]
     lines.append(
-        "Over the pour runs and the suite runs below the limit: grip / minimum = mean normal force "
-        "over the minimum that holds (load / 2μ), averaged per object, then over objects; excess "
-        "= mean (grip − minimum) in N over all runs; recovery = runs that came back from ADAPT to "
-        "HOLD / runs that entered ADAPT, over the runs whose load stayed within the physical limit "
-        "(a pour past it ends in a drop whatever the controller does)."
+        "Over the pour runs and the suite runs below the limit. Against the truth bound: per run "
+        "the mean grip over the truth bound's mean grip on the same object, case and seed (runs "
+        "where either dropped left out, counted in brackets), averaged per object, then over "
+        "objects; the yardstick a sensing controller is held to. Grip / need: mean normal force "
+        "over the minimum that holds (load / 2μ), with the vibrations' and shakes' need at its "
+        "peak in each cycle (a force loop cannot follow them); grip / minimum: the same over the "
+        "mean need everywhere. Excess = mean (grip − minimum) in N over all runs; recovery = runs "
+        "that came back from ADAPT to HOLD / runs that entered ADAPT, over the runs whose load "
+        "stayed within the physical limit (a pour past it ends in a drop whatever the "
+        "controller does)."
     )
     lines.append("")
-    head = ["controller", "grip / minimum (mean)", "worst object", "excess N", "ADAPT → HOLD"]
+    head = [
+        "controller",
+        "vs truth bound (mean)",
+        "worst object",
+        "grip / need (mean)",
+        "worst object",
+        "grip / minimum (mean)",
+        "worst object",
+        "excess N",
+        "ADAPT → HOLD",
+    ]
     lines.append("| " + " | ".join(head) + " |")
     lines.append("|" + "---|" * len(head))
     for c in ctrls:
@@ -95,6 +112,14 @@ def _economy_lines(runs: list[dict[str, Any]], ctrls: list[str]) -> list[str]:
         if not e["runs"]:
             continue
         worst = f"{e['worst_object']} {fmt(e['worst_force_ratio'])}" if e["worst_object"] else "–"
+        worst_need = (
+            f"{e['worst_need_object']} {fmt(e['worst_need_force_ratio'])}"
+            if e.get("worst_need_object")
+            else "–"
+        )
+        b = economy_vs_bound(runs, c)
+        vb = f"{fmt(b['mean'])} ({b['left_out_dropped']} left out)" if b["runs"] else "–"
+        worst_b = f"{b['worst_object']} {fmt(b['worst'])}" if b["worst_object"] else "–"
         rec = (
             f"{e['adapt_recovered']}/{e['adapt_entered']}"
             f" ({100.0 * e['adapt_recovered'] / e['adapt_entered']:.0f} %)"
@@ -102,9 +127,89 @@ def _economy_lines(runs: list[dict[str, Any]], ctrls: list[str]) -> list[str]:
             else "–"
         )
         lines.append(
-            f"| {LABELS[c]} | {fmt(e['mean_force_ratio'])} | {worst} | "
+            f"| {LABELS[c]} | {vb} | {worst_b} | {fmt(e.get('need_force_ratio'))} | "
+            f"{worst_need} | {fmt(e['mean_force_ratio'])} | {worst} | "
             f"{fmt(e['excess_force_n'])} | {rec} |"
         )
+    paired = {c: economy_vs_bound(runs, c) for c in ctrls}
+    objs = sorted({o for e in paired.values() for o in e["per_object"]})
+    if objs:
+        lines += ["", "Against the truth bound, per object (mean over its paired runs):", ""]
+        head = ["controller", *objs]
+        lines.append("| " + " | ".join(head) + " |")
+        lines.append("|" + "---|" * len(head))
+        for c in ctrls:
+            if paired[c]["runs"]:
+                cells = [fmt(paired[c]["per_object"].get(o)) for o in objs]
+                lines.append(f"| {LABELS[c]} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _classes_lines(data: dict[str, Any], ctrls: list[str]) -> list[str]:
+    """The suite's runs by load class, near-drops, and the knife-edge runs one by one."""
+    suite = data["suite"]
+    lines = ["", "### Runs by load over the physical limit", ""]
+    lines.append(
+        f"Within = peak load below {KNIFE_EDGE:g} of the limit 2μF_cap (the no-drop, no-crush "
+        f"criterion); knife-edge = {KNIFE_EDGE:g}-1.0 of it (holding it asks to know the crush "
+        "force within a few per cent); above = more than two pads hold at the force cap. "
+        f"Near-drop = a run counted as held whose object slid more than {NEAR_DROP_MM:g} mm in "
+        "the fingers (the drop latch is at 15 mm)."
+    )
+    lines.append("")
+    head = [
+        "controller",
+        "within: drops",
+        "crushes",
+        "near-drops",
+        "knife-edge: held",
+        "near-drops",
+        "above: drops",
+    ]
+    lines.append("| " + " | ".join(head) + " |")
+    lines.append("|" + "---|" * len(head))
+    for c in ctrls:
+        s = suite["per_controller"].get(c)
+        if not s or "within_runs" not in s:
+            continue
+        edge_held = s["knife_edge_runs"] - s["drops_knife_edge"]
+        lines.append(
+            f"| {LABELS[c]} | {s['drops_within']}/{s['within_runs']} | {s['crushes_within']} | "
+            f"{s['near_drops_within']} | {edge_held}/{s['knife_edge_runs']} | "
+            f"{s['near_drops_knife_edge']} | {s['drops_above_limit']}/{s['above_limit_runs']} |"
+        )
+    edge = knife_edge(data["runs"], ctrls)
+    if edge:
+        lines += ["", "Knife-edge runs, what each controller did (slid mm):", ""]
+        head = ["object", "case", "seed", "load / limit", *[LABELS[c] for c in ctrls]]
+        lines.append("| " + " | ".join(head) + " |")
+        lines.append("|" + "---|" * len(head))
+        for r in edge:
+            cells = [r["object"], r["case"], str(r["seed"]), fmt(r["load_fraction"], 3)]
+            for c in ctrls:
+                x = r["controllers"].get(c)
+                cells.append(f"{x['outcome']} ({fmt(x['slip_mm'], 1)})" if x else "–")
+            lines.append("| " + " | ".join(cells) + " |")
+    periodic = [
+        case
+        for case, v in suite["per_case"].items()
+        if any(x.get("cycle_peak_force_ratio") is not None for x in v.values())
+    ]
+    if periodic:
+        lines += ["", "Periodic cases: grip over the mean need / over the per-cycle peak need:", ""]
+        head = ["case", *[LABELS[c] for c in ctrls]]
+        lines.append("| " + " | ".join(head) + " |")
+        lines.append("|" + "---|" * len(head))
+        for case in periodic:
+            cells = [case]
+            for c in ctrls:
+                x = suite["per_case"][case].get(c)
+                cells.append(
+                    f"{fmt(x['mean_force_ratio'])} / {fmt(x.get('cycle_peak_force_ratio'))}"
+                    if x
+                    else "–"
+                )
+            lines.append("| " + " | ".join(cells) + " |")
     return lines
 
 
@@ -304,6 +409,8 @@ def render_markdown(data: dict[str, Any]) -> str:
                     cell += f" ({x['success_below_limit']}/{x['below_limit_runs']})"
                 cells.append(cell)
             lines.append("| " + " | ".join(cells) + " |")
+    if suite:
+        lines += _classes_lines(data, ctrls)
     lines += _economy_lines(data["runs"], ctrls)
     tuning = meta.get("tuning")
     if tuning:

@@ -46,6 +46,11 @@ class RunSpec:
     #: holdable (at most 2 mu F_cap).
     peak_load_n: float = 0.0
     below_limit: bool = True
+    #: Suite: the peak load over the physical limit (peak_load_n / 2 mu F_cap; 0 = not known).
+    load_fraction: float = 0.0
+    #: Suite, periodic cases (vibration, shake): the disturbance's frequency, for the need's
+    #: per-cycle peak (0 = not periodic).
+    period_hz: float = 0.0
     #: he-AGPT only: ControllerConfig fields changed from their defaults (``agpt-eval run --set``),
     #: as (name, value) pairs; the baselines keep their fixed definitions.
     he_agpt_config: tuple[tuple[str, Any], ...] = ()

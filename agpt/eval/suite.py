@@ -162,6 +162,8 @@ def suite_spec(
         keep_series=keep_series,
         peak_load_n=peak,
         below_limit=peak <= limit_load_n(obj) * (1.0 + 1e-9),
+        load_fraction=peak / limit_load_n(obj),
+        period_hz=case.frequency_hz if case.kind in ("vibration", "shake") else 0.0,
     )
 
 

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from agpt.sim.catalog import GRAVITY_M_S2
+
 F64 = npt.NDArray[np.float64]
 PROFILES = ("step", "ramp", "impulse")
 
@@ -214,6 +216,45 @@ class DisturbanceSet:
                     ) * float(self._rng.standard_normal())
                     s = self._vib_noise[i]
                 force += d.amplitude_n * s * self._dirs[i]
+
+    def peak_grip_load_n(
+        self, t0_s: float, t1_s: float, mass_kg: float, step_s: float = 0.002
+    ) -> float:
+        """The largest load the grasp must carry over ``[t0_s, t1_s]``: the peak of
+        ``|m (a_arm + g z) - F|`` (N) from the disturbances' definitions, sampled every ``step_s``.
+
+        A preview for the teachers (the truth bound), never for a controller: it reads the
+        scenario. Pushes and sine vibrations are exact; a noise vibration counts at 3x its
+        amplitude (its 3-sigma peak); an arm shake adds the inertial load of its acceleration
+        ``-A (2 pi f)^2 sin(2 pi f tau)``; pours and twists add nothing here (the mass is the one
+        given; a twist loads the pads with a torque, not a force).
+        """
+        n = max(1, math.ceil((t1_s - t0_s) / step_s - 1e-9)) + 1
+        peak = 0.0
+        for k in range(n):
+            t = min(t0_s + k * step_s, t1_s)
+            fx, fy, fz = 0.0, 0.0, mass_kg * GRAVITY_M_S2  # what the pads must hold up
+            for i, d in enumerate(self.items):
+                if not self._active(d, t):
+                    continue
+                u = self._dirs[i]
+                if isinstance(d, Push):
+                    f = d.force_n * envelope(d.profile, t, d.start_s, d.duration_s, d.rise_s)
+                elif isinstance(d, Vibration):
+                    w = 2.0 * math.pi * d.frequency_hz * (t - d.start_s)
+                    f = d.amplitude_n * (math.sin(w) if d.waveform == "sine" else 3.0)
+                elif isinstance(d, Shake):
+                    w = 2.0 * math.pi * d.frequency_hz
+                    # The inertial load m a points along the acceleration; the pads supply it.
+                    f = -mass_kg * d.amplitude_mm / 1000.0 * w * w * math.sin(w * (t - d.start_s))
+                    fx, fy, fz = fx + f * u[0], fy + f * u[1], fz + f * u[2]
+                    continue
+                else:
+                    continue
+                # An applied force F: the pads carry -F beside the weight.
+                fx, fy, fz = fx - f * u[0], fy - f * u[1], fz - f * u[2]
+            peak = max(peak, math.sqrt(fx * fx + fy * fy + fz * fz))
+        return peak
 
     def arm_offset_m(self, t_s: float) -> F64:
         """Sum of arm shake offsets (world frame, metres)."""

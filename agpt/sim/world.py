@@ -193,6 +193,12 @@ class SimWorld:
         self._wrench_live = True
         self._mocap_static_gen = -1
 
+    def peak_grip_load_n(self, t0_s: float, t1_s: float) -> float:
+        """The scenario's peak load on the grasp over ``[t0_s, t1_s]`` at the present mass
+        (:meth:`DisturbanceSet.peak_grip_load_n`): simulator truth, for teachers only."""
+        mass_kg = float(self._body_mass[self._obj_body])
+        return self._dist.peak_grip_load_n(t0_s, t1_s, mass_kg)
+
     def grasp_pose(self, offset_mm: Sequence[float] = (0.0, 0.0, 0.0)) -> Pose:
         """The arm pose that puts the pad centres at the grasp point (plus ``offset_mm``)."""
         return Pose(t_s=self.t_s, position_m=self._grasp_pos + np.asarray(offset_mm) / 1000.0)
