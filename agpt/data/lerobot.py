@@ -851,7 +851,7 @@ def read_lerobot(root: str | os.PathLike[str], *, pad: PadProfile = PAD_4X4) -> 
                 f"{where}: index is not dataset_from_index..dataset_to_index "
                 f"({froms[e]}..{tos[e]} in meta/episodes)"
             )
-    table, columns = _log_columns(data, feats, agpt_info, eps, root, pad)
+    table, columns = _log_columns(data, feats, agpt_info, eps, root, pad, where_data)
     meta = _log_meta(root, info, agpt_info, eps, tasks, data, columns)
     return RunLog(path=root, meta=meta, table=table, files=[*data_files])
 
@@ -875,6 +875,7 @@ def _log_columns(
     eps: pa.Table,
     root: Path,
     pad: PadProfile,
+    where_data: str,
 ) -> tuple[pa.Table, list[Column]]:
     """The log's columns from LeRobot's: its own where the dataset has them, else derived."""
     n = data.num_rows
@@ -901,10 +902,12 @@ def _log_columns(
     shape = list(pad_shape(pad))
     if TACTILE_COUNTS in feats:
         counts = _unnest(
-            data.column(TACTILE_COUNTS).combine_chunks(), shape, f"{root}: {TACTILE_COUNTS}"
+            data.column(TACTILE_COUNTS).combine_chunks(), shape, f"{where_data}: {TACTILE_COUNTS}"
         )
     else:
-        calibrated = _unnest(data.column(TACTILE).combine_chunks(), shape, f"{root}: {TACTILE}")
+        calibrated = _unnest(
+            data.column(TACTILE).combine_chunks(), shape, f"{where_data}: {TACTILE}"
+        )
         c = np.asarray(calibrated, dtype=np.float64).reshape(n, -1)
         bad = np.argwhere(~np.isfinite(c) | (c < 0) | (c > pad.adc_max_counts))
         if bad.size:
