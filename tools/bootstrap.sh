@@ -8,7 +8,8 @@
 # Set-up is idempotent: Eigen 3.4 via apt when missing, a virtual environment in .venv,
 # torch==2.13.0 first (a local CPU build; an unpinned torch would pull a multi-GB CUDA build),
 # then the package itself (editable, so the C++ extension is compiled against Debian's Eigen);
-# the test mode adds the dev and scale (Ray) extras.
+# the test mode adds the dev and scale (Ray) extras and LeRobot's dataset reader (lerobot-dataset,
+# --no-deps: the dev extra has what its reader imports).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 ROOT=$(pwd)
@@ -62,6 +63,11 @@ extras="train,sim"
 [ "$MODE" = test ] && extras="train,sim,dev,scale"
 say "installing agpt[$extras] (compiles the C++ core)"
 "${PIP[@]}" install -e ".[$extras]"
+if [ "$MODE" = test ]; then
+  # LeRobot's reader for the peer test, without its requirements: the dev extra holds the ones
+  # its reader imports; the rest would replace numpy (opencv's numpy<2.3) and add cmake.
+  "${PIP[@]}" install --no-deps "lerobot-dataset==0.4.4"
+fi
 
 export PATH="$VENV/bin:$PATH"
 
