@@ -16,8 +16,13 @@ This is the only module that imports Ray (the ``scale`` extra).
 from __future__ import annotations
 
 import argparse
+import ctypes
 import logging
 import multiprocessing as mp
+import os
+import signal
+import sys
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -90,18 +95,73 @@ def _order(items: Sequence[Any], order: Sequence[int] | None) -> list[int]:
     return idx
 
 
+#: Linux prctl option: the signal a process gets when the thread that started it ends.
+_PR_SET_PDEATHSIG = 1
+
+
+def ray_loaded() -> bool:
+    """Ray's core library is loaded in this process (imported, perhaps initialised and shut
+    down again). Its gRPC clients and threads do not survive a fork: a forked child dies in
+    their destructors (SIGSEGV) or hangs in them at exit, so no pool forks from here."""
+    return "ray" in sys.modules
+
+
+def pool_start_method(requested: str) -> str:
+    """The start method a pool really uses for ``requested``: ``fork`` only where the platform
+    offers it and Ray has not been loaded in this process (:func:`ray_loaded`); else ``spawn``."""
+    if requested not in mp.get_all_start_methods():
+        return "spawn"
+    if requested == "fork" and ray_loaded():
+        return "spawn"
+    return requested
+
+
+def _end_with_parent(parent_pid: int) -> None:
+    """Worker initializer: the worker ends when the process that started it dies, SIGKILL
+    included (a killed ``agpt-eval`` must not leave its workers running at full CPU).
+
+    On Linux the kernel sends SIGTERM when the parent goes (``PR_SET_PDEATHSIG``); elsewhere a
+    daemon thread polls the parent's pid. Either way a parent already gone by the time the
+    worker starts ends it at once. SIGTERM gets the default handler: a forked worker inherits
+    its parent's (a rig's or Ray's), which does not end it."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent_pid:  # the parent died before the signal was armed
+        os._exit(1)
+    if not armed:
+
+        def watch() -> None:
+            while os.getppid() == parent_pid:
+                threading.Event().wait(0.5)
+            os._exit(1)
+
+        threading.Thread(target=watch, name="agpt-parent-watch", daemon=True).start()
+
+
 class ProcessExecutor(Executor):
     """A local process pool (``jobs`` <= 1: this process). Spawned workers by default; ``fork``
-    is cheaper where the parent already imported the simulator and holds no threads."""
+    is cheaper where the parent already imported the simulator and holds no threads, and is
+    used only where it is safe (never once Ray has been loaded here: :func:`pool_start_method`).
+    Every worker ends when this process dies (:func:`_end_with_parent`)."""
 
     name = "process"
 
     def __init__(self, jobs: int, *, start_method: str = "spawn", window: int = 4) -> None:
         self.workers = max(1, jobs)
-        if start_method not in mp.get_all_start_methods():
-            start_method = "spawn"
-        self.start_method = start_method
+        self.requested_start_method = start_method
         self.window = max(1, window) * self.workers
+
+    @property
+    def start_method(self) -> str:
+        """The start method the next pool uses (decided at each pool's start: Ray may have been
+        loaded since this executor was made)."""
+        return pool_start_method(self.requested_start_method)
 
     def run(
         self, fn: Callable[[T], R], items: Sequence[T], order: Sequence[int] | None = None
@@ -115,7 +175,12 @@ class ProcessExecutor(Executor):
         ctx = mp.get_context(self.start_method)
         while todo:
             broken: list[int] = []
-            with ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx) as pool:
+            with ProcessPoolExecutor(
+                max_workers=self.workers,
+                mp_context=ctx,
+                initializer=_end_with_parent,
+                initargs=(os.getpid(),),
+            ) as pool:
                 running: dict[Future[R], int] = {}
                 self._fill(pool, fn, items, todo, running, attempts)
                 while running:

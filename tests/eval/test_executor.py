@@ -5,13 +5,18 @@ same seeds give the same evaluation and the same datasets on the process pool an
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
+import multiprocessing as mp
 import os
 import signal
+import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
+import traceback
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +31,7 @@ from agpt.executors import (
     ProcessExecutor,
     RayExecutor,
     make_executor,
+    pool_start_method,
 )
 from agpt.progress import JobProgress
 
@@ -68,28 +74,71 @@ def _kill_when_parked(marker: Path, stop: threading.Event) -> threading.Thread:
     return t
 
 
-@pytest.fixture(scope="module")
-def ray_local() -> Iterator[Any]:
-    ray = pytest.importorskip("ray", reason=NO_RAY)
-    ray.init(num_cpus=2, include_dashboard=False, object_store_memory=200 * 2**20)
-    # the test module is not importable on Ray's workers: its functions travel by value
-    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
-    yield ray
+class RayProcess:
+    """Ray runs in a process of its own, never in the test process: a forked child of a process
+    that has loaded Ray dies in Ray's gRPC destructors (SIGSEGV) or hangs in them, so every
+    test after a Ray test that forked a pool failed or passed by chance. Test bodies (module
+    functions) are sent to one spawned process that holds a local ``ray.init(num_cpus=2)``."""
+
+    def __init__(self) -> None:
+        self._pool = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"))
+
+    def call(self, fn: Callable[..., Any], *args: Any) -> Any:
+        return self._pool.submit(_in_ray, fn, *args).result()
+
+    def close(self) -> None:
+        try:
+            self._pool.submit(_ray_shutdown).result(timeout=120)
+        finally:
+            self._pool.shutdown()
+
+
+def _in_ray(fn: Callable[..., Any], *args: Any) -> Any:
+    """In the Ray process: start Ray once, run ``fn``; an assertion comes back with its
+    traceback (the test process sees only the pickled exception)."""
+    import ray
+
+    if not ray.is_initialized():
+        ray.init(num_cpus=2, include_dashboard=False, object_store_memory=200 * 2**20)
+        # the test module is not importable on Ray's workers: its functions travel by value
+        ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        return fn(*args)
+    except AssertionError:
+        raise AssertionError("in the Ray process:\n" + traceback.format_exc()) from None
+
+
+def _ray_shutdown() -> None:
+    import ray
+
     ray.shutdown()
 
 
+@pytest.fixture(scope="module")
+def ray_process() -> Iterator[RayProcess]:
+    if importlib.util.find_spec("ray") is None:
+        pytest.skip(NO_RAY)
+    rp = RayProcess()
+    yield rp
+    rp.close()
+
+
+def _with_ray_executor(body: Callable[..., Any], *args: Any) -> Any:
+    with RayExecutor() as ex:
+        return body(ex, *args)
+
+
 @pytest.fixture(params=["process", "ray"])
-def executor(request: pytest.FixtureRequest) -> Iterator[Executor]:
+def on_executor(request: pytest.FixtureRequest) -> Callable[..., Any]:
+    """``on_executor(body, *args)`` runs ``body(executor, *args)``: a forked process pool here,
+    or a RayExecutor in the Ray process."""
     if request.param == "process":
-        yield ProcessExecutor(2, start_method="fork")
-        return
-    request.getfixturevalue("ray_local")
-    ex = RayExecutor()
-    yield ex
-    ex.close()
+        return lambda body, *args: body(ProcessExecutor(2, start_method="fork"), *args)
+    rp: RayProcess = request.getfixturevalue("ray_process")
+    return lambda body, *args: rp.call(_with_ray_executor, body, *args)
 
 
-def test_every_item_exactly_once_in_either_order(executor: Executor) -> None:
+def _every_item_exactly_once(executor: Executor) -> None:
     items = list(range(9))
     done = list(executor.run(_square, items, order=items[::-1]))
     assert sorted(d.index for d in done) == items
@@ -97,7 +146,11 @@ def test_every_item_exactly_once_in_either_order(executor: Executor) -> None:
     assert list(executor.map(_square, items)) == [i * i for i in items]
 
 
-def test_a_killed_worker_is_replaced_and_its_item_rerun(executor: Executor, tmp_path: Path) -> None:
+def test_every_item_exactly_once_in_either_order(on_executor: Callable[..., Any]) -> None:
+    on_executor(_every_item_exactly_once)
+
+
+def _killed_worker(executor: Executor, tmp_path: Path) -> None:
     marker = tmp_path / "parked"
     stop = threading.Event()
     killer = _kill_when_parked(marker, stop)
@@ -114,9 +167,19 @@ def test_a_killed_worker_is_replaced_and_its_item_rerun(executor: Executor, tmp_
         assert sum(d.attempts > 1 for d in done) == 1  # only the killed task is re-run
 
 
-def test_a_raising_item_reaches_the_caller(executor: Executor) -> None:
+def test_a_killed_worker_is_replaced_and_its_item_rerun(
+    on_executor: Callable[..., Any], tmp_path: Path
+) -> None:
+    on_executor(_killed_worker, tmp_path)
+
+
+def _raising_item(executor: Executor) -> None:
     with pytest.raises(ValueError, match="item two is broken"):
         list(executor.run(_fails, list(range(5))))
+
+
+def test_a_raising_item_reaches_the_caller(on_executor: Callable[..., Any]) -> None:
+    on_executor(_raising_item)
 
 
 def test_retries_are_reported_in_the_progress_lines(capsys: pytest.CaptureFixture[str]) -> None:
@@ -139,7 +202,7 @@ def test_bad_executor_options_are_clear_errors() -> None:
         make_executor("dask")
 
 
-def test_a_raising_run_is_an_error_row(executor: Executor, tmp_path: Path) -> None:
+def _raising_run(executor: Executor, tmp_path: Path) -> None:
     from agpt.eval.protocol import pour_spec
     from agpt.sim.catalog import load_builtin_objects
 
@@ -149,6 +212,10 @@ def test_a_raising_run_is_an_error_row(executor: Executor, tmp_path: Path) -> No
     rows = run_all([good, bad], executor=executor)
     assert [r["key"] for r in rows] == [good.key(), bad.key()]
     assert "error" not in rows[0] and "error" in rows[1]
+
+
+def test_a_raising_run_is_an_error_row(on_executor: Callable[..., Any], tmp_path: Path) -> None:
+    on_executor(_raising_run, tmp_path)
 
 
 def _my_ray_workers_running_a_task() -> list[int]:
@@ -178,7 +245,7 @@ def _my_ray_workers_running_a_task() -> list[int]:
     return found
 
 
-def test_evaluation_runs_survive_a_killed_ray_worker(ray_local: Any) -> None:
+def _ray_worker_killed_mid_run() -> None:
     from agpt.eval.protocol import pour_spec
     from agpt.sim.catalog import load_builtin_objects
 
@@ -217,6 +284,10 @@ def test_evaluation_runs_survive_a_killed_ray_worker(ray_local: Any) -> None:
     assert bar.done == len(specs)
 
 
+def test_evaluation_runs_survive_a_killed_ray_worker(ray_process: RayProcess) -> None:
+    ray_process.call(_ray_worker_killed_mid_run)
+
+
 # -- same seeds, same results ---------------------------------------------------------------------
 TIMING = {"wall_s"}
 
@@ -231,7 +302,7 @@ def _figures(path: Path) -> dict[str, Any]:
     return data
 
 
-def test_evaluation_on_ray_equals_the_process_pool(ray_local: Any, tmp_path: Path) -> None:
+def _evaluation_on_both(tmp_path: Path) -> None:
     args = [
         "run",
         "--object",
@@ -259,6 +330,10 @@ def test_evaluation_on_ray_equals_the_process_pool(ray_local: Any, tmp_path: Pat
     assert meta["executor"].startswith("ray")
 
 
+def test_evaluation_on_ray_equals_the_process_pool(ray_process: RayProcess, tmp_path: Path) -> None:
+    ray_process.call(_evaluation_on_both, tmp_path)
+
+
 def _row_hashes(out: Path) -> dict[str, list[str]]:
     from agpt.data.dataset import SETS
     from agpt.data.reader import read_log
@@ -273,7 +348,7 @@ def _row_hashes(out: Path) -> dict[str, list[str]]:
     return hashes
 
 
-def test_datasets_on_ray_equal_the_process_pool(ray_local: Any, tmp_path: Path) -> None:
+def _datasets_on_both(tmp_path: Path) -> None:
     from agpt.demo.datasets import DatasetConfig, build_datasets
 
     cfg = DatasetConfig(n_trials=6, seed=3)
@@ -284,3 +359,72 @@ def test_datasets_on_ray_equal_the_process_pool(ray_local: Any, tmp_path: Path) 
     p, r = _row_hashes(tmp_path / "p"), _row_hashes(tmp_path / "r")
     assert all(len(v) > 0 for v in p.values())
     assert p == r
+
+
+def test_datasets_on_ray_equal_the_process_pool(ray_process: RayProcess, tmp_path: Path) -> None:
+    ray_process.call(_datasets_on_both, tmp_path)
+
+
+# -- never a fork after Ray; workers end with their parent ----------------------------------------
+def _ray_in_worker(_: int) -> bool:
+    return "ray" in sys.modules
+
+
+def _pools_spawn_once_ray_is_loaded() -> tuple[str, list[bool]]:
+    pool = ProcessExecutor(2, start_method="fork")
+    return pool.start_method, list(pool.map(_ray_in_worker, list(range(4))))
+
+
+def test_no_pool_forks_in_a_process_that_loaded_ray(ray_process: RayProcess) -> None:
+    # A forked worker would carry the parent's Ray (in sys.modules, its gRPC threads gone).
+    method, ray_in_workers = ray_process.call(_pools_spawn_once_ray_is_loaded)
+    assert method == "spawn"
+    assert ray_in_workers == [False] * 4
+    assert pool_start_method("fork") == "fork"  # this process never loaded Ray
+    assert "ray" not in sys.modules, "a test loaded Ray into the test process"
+
+
+PARKED_POOL = """
+import os, sys, time
+from agpt.executors import ProcessExecutor
+
+def park(x):
+    print(os.getpid(), flush=True)
+    time.sleep(600)
+    return x
+
+if __name__ == "__main__":
+    list(ProcessExecutor(2, start_method=sys.argv[1]).run(park, [0, 1]))
+"""
+
+
+def _gone(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return True
+    return stat.rsplit(")", 1)[1].split()[0] in ("Z", "X")  # a zombie has ended
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("start_method", ["spawn", "fork"])
+def test_workers_end_when_their_parent_is_killed(tmp_path: Path, start_method: str) -> None:
+    script = tmp_path / "parked_pool.py"
+    script.write_text(PARKED_POOL)
+    parent = subprocess.Popen(
+        [sys.executable, str(script), start_method], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert parent.stdout is not None
+        workers = [int(parent.stdout.readline()) for _ in range(2)]
+        parent.kill()  # SIGKILL: no handler, no atexit, no pool shutdown in the parent
+        parent.wait(30)
+        deadline = time.monotonic() + 60.0
+        while not all(_gone(w) for w in workers) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        alive = [w for w in workers if not _gone(w)]
+    finally:
+        parent.kill()
+    for w in alive:
+        os.kill(w, signal.SIGKILL)
+    assert not alive, f"workers {alive} outlived their killed parent"
