@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agpt.command_line import make_parser
 from agpt.rigs.compare import SeedResult, compare
 
 
@@ -42,13 +43,13 @@ def format_result(r: SeedResult) -> str:
     )
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
-        prog="python -m agpt.cli.compare",
-        description="The same pour over the simulator path and the hardware path (emulated).",
+def _parser() -> argparse.ArgumentParser:
+    p = make_parser(
+        "python -m agpt.cli.compare",
+        "The same pour over the simulator path and the hardware path (emulated).",
     )
-    p.add_argument("--object", default="milk_bottle")
-    p.add_argument("--seeds", default="0", help="comma-separated (default 0)")
+    p.add_argument("--object", default="milk_bottle", help="object name in the test catalog")
+    p.add_argument("--seeds", default="0", help="comma-separated seeds")
     p.add_argument("--pour", type=float, default=25.0, help="g/s from 1 s after the lift")
     p.add_argument("--duration", type=float, default=12.0, help="s per run")
     p.add_argument("--json", type=Path, help="write the results here")
@@ -63,7 +64,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="diagnostic: the simulator path's gripper state this many frames old (0..1; the "
         "hardware path's is one Modbus round trip, ~0.75 of a frame here)",
     )
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
     if not 0.0 <= args.sim_status_age <= 1.0:
         print("--sim-status-age wants 0..1 frames", file=sys.stderr)
         return 2

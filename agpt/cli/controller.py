@@ -20,7 +20,7 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING
 
-from agpt.cli._common import add_logging_args, add_profile_arg, command_logging, make_parser
+from agpt.command_line import add_logging_args, add_profile_arg, command_logging, make_parser
 from agpt.control.config import ConfigError, ControllerConfig, load_config
 from agpt.core import MODELS_DIR, ModelError
 from agpt.hardware.errors import HardwareError

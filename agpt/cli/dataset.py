@@ -30,6 +30,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+from agpt.command_line import HelpFormatter, make_parser
 from agpt.demo.datasets import (
     PAPER_COUNTS,
     SETS,
@@ -69,14 +70,18 @@ def _exclude(spec: str | None) -> list[str]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="agpt-dataset",
-        description="The paper's three training sets from demonstration run logs",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+    p = make_parser(
+        "agpt-dataset",
+        "The paper's three training sets from demonstration run logs",
         epilog=__doc__.split("\n\n", 1)[1] if __doc__ else None,
     )
-    sub = p.add_subparsers(dest="command", required=True)
-    b = sub.add_parser("build", help="build the sets and the dataset card from run logs")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    b = sub.add_parser(
+        "build",
+        help="build the sets and the dataset card from run logs",
+        description="Build the sets and the dataset card from run logs (docs/data.md).",
+        formatter_class=HelpFormatter,
+    )
     b.add_argument(
         "--logs", nargs="+", required=True, type=Path, metavar="DIR", help="run logs or folders"
     )
@@ -90,12 +95,37 @@ def _parser() -> argparse.ArgumentParser:
     )
     d = BuildConfig()
     pts = b.add_argument_group("points per segment (docs/data.md)")
-    pts.add_argument("--points-initial-grasp", type=int, default=d.points_initial_grasp)
-    pts.add_argument("--points-stable", type=int, default=d.points_stable)
-    pts.add_argument("--points-held", type=int, default=d.points_held)
-    pts.add_argument("--points-unstable", type=int, default=d.points_unstable)
-    pts.add_argument("--points-adaptation", type=int, default=d.points_adaptation)
-    pts.add_argument("--settle-s", type=float, default=d.settle_s, help="adapt segment tail")
+    pts.add_argument(
+        "--points-initial-grasp",
+        type=int,
+        default=d.points_initial_grasp,
+        help="initial grasp points per grasp segment",
+    )
+    pts.add_argument(
+        "--points-stable",
+        type=int,
+        default=d.points_stable,
+        help="stability points per grasp (stable)",
+    )
+    pts.add_argument(
+        "--points-held",
+        type=int,
+        default=d.points_held,
+        help="stability points per lifted hold (labelled per tick)",
+    )
+    pts.add_argument(
+        "--points-unstable",
+        type=int,
+        default=d.points_unstable,
+        help="stability points per drop (unstable)",
+    )
+    pts.add_argument(
+        "--points-adaptation",
+        type=int,
+        default=d.points_adaptation,
+        help="adaptation points per adapt segment",
+    )
+    pts.add_argument("--settle-s", type=float, default=d.settle_s, help="adapt segment tail (s)")
     b.add_argument("--quiet", action="store_true", help="no progress line")
     x = sub.add_parser("export", help="write run logs as one LeRobot v3.0 dataset")
     x.add_argument(

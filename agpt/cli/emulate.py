@@ -10,41 +10,46 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import logging
 import os
 import signal
-import sys
 import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from agpt.command_line import add_logging_args, add_profile_arg, command_logging, make_parser
 from agpt.hardware.emulated.faults import FaultConfig
 from agpt.hardware.profiles import EG2_4C2, FramedGripperProfile, get_profile
 from agpt.rigs.config import RigConfig, RigStatus
 from agpt.rigs.sim_rig import SimRig
 
+log = logging.getLogger(__name__)
+#: How loud the rig's events are: an injected fault is a warning, a failed simulation an error.
+_EVENT_LEVELS = {"fault": logging.WARNING, "error": logging.ERROR}
+
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="agpt-emulate",
-        description="The MuJoCo simulator in real time behind an emulated EG2 gripper (Modbus RTU) "
+    p = make_parser(
+        "agpt-emulate",
+        "The MuJoCo simulator in real time behind an emulated EG2 gripper (Modbus RTU) "
         "and an emulated tactile board, on two pseudo-terminals: run agpt-controller --backend hw "
         "against it from another terminal.",
     )
     p.add_argument("--object", default="wine_bottle", help="object name in the catalog")
     p.add_argument("--objects", default="test", help="'test', 'train' or a catalog TOML file")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="the simulated world's seed")
     p.add_argument("--pour", type=float, default=0.0, help="pour rate g/s after the lift (0: off)")
-    p.add_argument("--pour-delay", type=float, default=1.0, help="s after the lift (default 1)")
+    p.add_argument("--pour-delay", type=float, default=1.0, help="s after the lift")
     p.add_argument("--pull", type=float, default=0.0, help="pull down with this force N (0: off)")
-    p.add_argument("--pull-delay", type=float, default=1.0, help="s after the lift (default 1)")
-    p.add_argument("--lift-mm", type=float, default=50.0, help="arm lift height (default 50)")
+    p.add_argument("--pull-delay", type=float, default=1.0, help="s after the lift")
+    p.add_argument("--lift-mm", type=float, default=50.0, help="arm lift height (mm)")
+    p.add_argument("--steady-s", type=float, default=0.5, help="steady squeeze before the lift (s)")
+    add_profile_arg(p, EG2_4C2.name, "gripper profile served")
     p.add_argument(
-        "--steady-s", type=float, default=0.5, help="steady squeeze before the lift (default 0.5)"
+        "--slave-id", type=int, default=1, help="the emulated gripper's bus address (slave id)"
     )
-    p.add_argument("--profile", default=EG2_4C2.name, help="register profile served")
-    p.add_argument("--slave-id", type=int, default=1)
     p.add_argument(
         "--arm",
         choices=("program", "link"),
@@ -66,9 +71,19 @@ def _parser() -> argparse.ArgumentParser:
         "--crc-persistent-after", type=float, help="every Modbus reply corrupt from then"
     )
     o = p.add_argument_group("output")
-    o.add_argument("--links", type=Path, help="also make DIR/gripper and DIR/tactile symlinks")
-    o.add_argument("--status-every", type=float, default=1.0, help="status line period (0: off)")
-    o.add_argument("--duration", type=float, help="stop after this many seconds (default: Ctrl-C)")
+    o.add_argument(
+        "--links", type=Path, metavar="DIR", help="also make DIR/gripper and DIR/tactile symlinks"
+    )
+    o.add_argument(
+        "--status-every",
+        type=float,
+        default=1.0,
+        help="status line period (s; 0: off; the status lines are info diagnostics)",
+    )
+    o.add_argument(
+        "--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)"
+    )
+    add_logging_args(p, default_level=logging.INFO)
     return p
 
 
@@ -108,6 +123,11 @@ def _format_status(s: RigStatus) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    with command_logging("agpt-emulate", args, default_level=logging.INFO):
+        return _main(args)
+
+
+def _main(args: argparse.Namespace) -> int:
     try:
         burst_len, burst_period = _burst(args.crc_burst) if args.crc_burst else (0, 0)
         gripper_faults = FaultConfig(
@@ -129,7 +149,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         rig = SimRig(config, gripper_faults=gripper_faults)
     except (ValueError, KeyError, OSError) as exc:
-        print(f"agpt-emulate: error: {exc}", file=sys.stderr)
+        log.error("error: %s", exc)
         return 2
     links: list[Path] = []
     # Ctrl-C and SIGTERM end the run cleanly (explicit handlers: a rig started in the background
@@ -186,13 +206,19 @@ def main(argv: Sequence[str] | None = None) -> int:
                     rig.inject_device_fault(int(args.fault_code))
                     fault_after = None
             for ev in rig.events[printed:]:
-                print(f"[{ev.sim_t_s:7.2f} s] {ev.name}: {ev.detail}", flush=True)
+                log.log(
+                    _EVENT_LEVELS.get(ev.name, logging.INFO),
+                    "[%7.2f s] %s: %s",
+                    ev.sim_t_s,
+                    ev.name,
+                    ev.detail,
+                )
             printed = len(rig.events)
             if rig.error is not None:
                 break
             if args.status_every > 0 and now >= next_status:
                 next_status = now + args.status_every
-                print(_format_status(rig.status()), flush=True)
+                log.info("%s", _format_status(rig.status()))
     except KeyboardInterrupt:
         pass
     finally:
@@ -222,7 +248,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         flush=True,
     )
     if rig.error is not None:
-        print(f"agpt-emulate: error: simulation stopped: {rig.error}", file=sys.stderr)
+        log.error("error: simulation stopped: %s", rig.error)
         return 1
     return 0
 

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from agpt.command_line import HelpFormatter, make_parser
 from agpt.learning.export import (
     export_adaptation,
     export_initial_grasp,
@@ -32,19 +33,21 @@ def _load_pickle(path: Path) -> Any:
         raise ValueError(f"{path}: cannot unpickle ({exc})") from exc
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="agpt-export-weights", description="Export trained models to models/*.safetensors"
-    )
-    sub = parser.add_subparsers(dest="what", required=True)
+def _parser() -> argparse.ArgumentParser:
+    parser = make_parser("agpt-export-weights", "Export trained models to models/*.safetensors")
+    sub = parser.add_subparsers(dest="what", required=True, metavar="WHAT")
     for name in ("initial-grasp", "adaptation"):
         p = sub.add_parser(
-            name, help=f"a torch checkpoint (agpt.learning.nets.save_checkpoint) -> {name}"
+            name,
+            help=f"a torch checkpoint (agpt.learning.nets.save_checkpoint) -> {name}",
+            formatter_class=HelpFormatter,
         )
-        p.add_argument("checkpoint", type=Path)
-        p.add_argument("--out", type=Path, required=True)
+        p.add_argument("checkpoint", type=Path, help="the checkpoint file (.pt)")
+        p.add_argument("--out", type=Path, required=True, help="the model file to write")
     p = sub.add_parser(
-        "stability", help="a pickled StabilityEstimator or GaussianMixture -> stability"
+        "stability",
+        help="a pickled StabilityEstimator or GaussianMixture -> stability",
+        formatter_class=HelpFormatter,
     )
     p.add_argument(
         "model", type=Path, help="pickled agpt StabilityEstimator or sklearn GaussianMixture"
@@ -55,11 +58,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument(
         "--threshold", type=float, help="threshold (required for a bare GaussianMixture)"
     )
-    p.add_argument("--out", type=Path, required=True)
-    p = sub.add_parser("placeholders", help="untrained models of the right shapes")
-    p.add_argument("--out-dir", type=Path, default=Path("models"))
-    p.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args(argv)
+    p.add_argument("--out", type=Path, required=True, help="the model file to write")
+    p = sub.add_parser(
+        "placeholders", help="untrained models of the right shapes", formatter_class=HelpFormatter
+    )
+    p.add_argument("--out-dir", type=Path, default=Path("models"), help="where the files go")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random weights")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
 
     try:
         written: list[Path]

@@ -12,33 +12,62 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from agpt.command_line import make_parser
 from agpt.hardware.ports import PROBE_PROFILES, list_ports, probe
-from agpt.hardware.profiles import get_profile
+from agpt.hardware.profiles import PROFILES, get_profile
+from agpt.suggest import did_you_mean
 
 
 def _ints(text: str) -> list[int]:
     return [int(x) for x in text.split(",") if x]
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="agpt-ports",
-        description="List serial ports and probe them for an EG2 gripper and a tactile board.",
+def _profiles(text: str) -> list[str]:
+    names = [n for n in text.split(",") if n]
+    for name in names:
+        if name not in PROFILES:
+            raise argparse.ArgumentTypeError(
+                f"unknown gripper profile {name!r}; {did_you_mean(name, sorted(PROFILES))}"
+            )
+    return names
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = make_parser(
+        "agpt-ports",
+        "List serial ports and probe them for an EG2 gripper and a tactile board.",
     )
     parser.add_argument("paths", nargs="*", help="ports to probe (default: all listed ports)")
     parser.add_argument("--probe", action="store_true", help="probe for a gripper and a board")
-    parser.add_argument("--no-gripper", action="store_true")
-    parser.add_argument("--no-tactile", action="store_true")
-    parser.add_argument("--slave-ids", type=_ints, default=[1], help="comma list, default 1")
-    parser.add_argument("--gripper-baud", type=_ints, default=[115200])
-    parser.add_argument("--tactile-baud", type=_ints, default=[921600, 460800, 230400])
-    parser.add_argument("--listen-s", type=float, default=0.3)
+    parser.add_argument("--no-gripper", action="store_true", help="do not look for a gripper")
+    parser.add_argument("--no-tactile", action="store_true", help="do not look for a board")
+    parser.add_argument(
+        "--slave-ids", type=_ints, default="1", help="gripper bus addresses to try, comma list"
+    )
+    parser.add_argument(
+        "--gripper-baud", type=_ints, default="115200", help="gripper baud rates, comma list"
+    )
+    parser.add_argument(
+        "--tactile-baud",
+        type=_ints,
+        default="921600,460800,230400",
+        help="tactile board baud rates, comma list",
+    )
+    parser.add_argument(
+        "--listen-s", type=float, default=0.3, help="how long to listen for frames per port (s)"
+    )
     parser.add_argument(
         "--profiles",
+        type=_profiles,
         default=",".join(p.name for p in PROBE_PROFILES),
-        help="gripper profiles to try, in order (default: both protocols)",
+        help="gripper profiles to try, in order, comma list (known: "
+        f"{', '.join(sorted(PROFILES))})",
     )
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
 
     ports = list_ports()
     print(f"{len(ports)} serial port(s)")
@@ -54,7 +83,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         gripper_baudrates=args.gripper_baud,
         tactile_baudrates=args.tactile_baud,
         listen_s=args.listen_s,
-        profiles=[get_profile(name) for name in args.profiles.split(",") if name],
+        profiles=[get_profile(name) for name in args.profiles],
     )
     found = 0
     for b in report.boards:

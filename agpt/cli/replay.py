@@ -12,22 +12,28 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from agpt.command_line import make_parser
 from agpt.control.config import ControllerConfig, load_config
 from agpt.control.replay import command_differences, replay_run
+
+
+def _parser(models_dir: Path) -> argparse.ArgumentParser:
+    p = make_parser(
+        "agpt-replay",
+        "Replay a controller run log through the controller (offline, deterministic).",
+    )
+    p.add_argument("log", type=Path, help="a run log directory written by agpt-controller")
+    p.add_argument("--models", type=Path, default=models_dir, help="directory of the model files")
+    p.add_argument("--config", type=Path, help="the run's [controller] TOML, if it had one")
+    p.add_argument("--no-adapt", action="store_true", help="the run was a hold-only one")
+    p.add_argument("--release-at", type=float, help="the run's --release-at, if it had one")
+    return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     from agpt.core import MODELS_DIR, ModelError
 
-    p = argparse.ArgumentParser(
-        prog="agpt-replay",
-        description="Replay a controller run log through the controller (offline, deterministic).",
-    )
-    p.add_argument("log", type=Path, help="a run log directory written by agpt-controller")
-    p.add_argument("--models", type=Path, default=MODELS_DIR)
-    p.add_argument("--config", type=Path, help="the run's [controller] TOML, if it had one")
-    p.add_argument("--no-adapt", action="store_true")
-    p.add_argument("--release-at", type=float, help="the run's --release-at, if it had one")
+    p = _parser(MODELS_DIR)
     args = p.parse_args(argv)
     try:
         from agpt.control.episode import load_engine

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import logging
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from agpt.command_line import add_logging_args, add_profile_arg, command_logging, make_parser
 from agpt.control.backend import FixedArm
 from agpt.data.recorder import RunRecorder, sim_row
 from agpt.demo.teleop import KeyboardTeleop
@@ -23,6 +25,8 @@ from agpt.hardware.base import (
     ArmPose,
 )
 from agpt.hardware.errors import HardwareError
+
+log = logging.getLogger(__name__)
 
 
 def _paced(step: Callable[[], float], speed_factor: float) -> Callable[[], float]:
@@ -57,34 +61,41 @@ def _hw_clock(rate_hz: float) -> Callable[[], float]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="agpt-teleop",
-        description="Keyboard demonstration: drive the gripper, mark the moments the datasets "
+    p = make_parser(
+        "agpt-teleop",
+        "Keyboard demonstration: drive the gripper, mark the moments the datasets "
         "need (agpt.demo.teleop; then agpt-dataset build)",
     )
     p.add_argument("--out", type=Path, required=True, help="run log directory to create")
     p.add_argument("--object", help="name of the object demonstrated (the dataset's split)")
     p.add_argument("--sim", metavar="OBJECT", help="demonstrate on the simulator with OBJECT")
     p.add_argument("--objects", default="train", help="catalog for --sim ('train', 'test', file)")
-    p.add_argument("--grasp-height-mm", type=float, default=0.0)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--speed-factor", type=float, default=1.0, help="sim time per wall second")
+    p.add_argument(
+        "--grasp-height-mm", type=float, default=0.0, help="simulator: grasp height on the object"
+    )
+    p.add_argument("--seed", type=int, default=0, help="simulator: the world's seed")
+    p.add_argument(
+        "--speed-factor", type=float, default=1.0, help="simulator: sim time per wall second"
+    )
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
-    p.add_argument("--overwrite", action="store_true")
+    p.add_argument("--overwrite", action="store_true", help="replace a run log already at --out")
     hw = p.add_argument_group("hardware")
     hw.add_argument("--gripper-port", help="gripper serial port (RS-485 adapter)")
     hw.add_argument("--tactile-port", help="tactile board serial port")
     hw.add_argument("--arm-port", help="arm link (agpt.hardware.arm_link): u / j move the arm")
+    add_profile_arg(hw, "eg2-4c2", "gripper profile")
     hw.add_argument(
-        "--profile", default="eg2-4c2", help="gripper profile: eg2-4c2 (Modbus RTU) or eg2-4b1"
+        "--max-force-n",
+        type=float,
+        help="grip force of set-point 1000 (N), as measured on this unit (default: the profile's)",
     )
-    hw.add_argument("--max-force-n", type=float, help="grip force of set-point 1000 (N), measured")
-    hw.add_argument("--slave-id", type=int, default=1)
-    hw.add_argument("--gripper-baud", type=int, default=115200)
-    hw.add_argument("--tactile-baud", type=int, default=921600)
-    hw.add_argument("--gripper-timeout-ms", type=float, default=40.0, help="reply timeout (40)")
-    hw.add_argument("--gripper-retries", type=int, default=2, help="retries per call (2)")
-    hw.add_argument("--gripper-budget-ms", type=float, default=130.0, help="per call (130)")
+    hw.add_argument("--slave-id", type=int, default=1, help="the gripper's bus address (slave id)")
+    hw.add_argument("--gripper-baud", type=int, default=115200, help="gripper serial baud rate")
+    hw.add_argument("--tactile-baud", type=int, default=921600, help="tactile board baud rate")
+    hw.add_argument("--gripper-timeout-ms", type=float, default=40.0, help="reply timeout")
+    hw.add_argument("--gripper-retries", type=int, default=2, help="retries per call")
+    hw.add_argument("--gripper-budget-ms", type=float, default=130.0, help="wall-time cap per call")
+    add_logging_args(p)
     return p
 
 
@@ -93,13 +104,13 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if bool(args.sim) == bool(args.gripper_port):
         p.error("give either --sim OBJECT or --gripper-port/--tactile-port")
-    try:
-        summary = _run_sim(p, args) if args.sim else _run_hw(p, args)
-    except HardwareError as exc:
-        print(
-            f"\nagpt-teleop: error: {exc} (the log so far is kept in {args.out})", file=sys.stderr
-        )
-        return 2
+    with command_logging("agpt-teleop", args):
+        try:
+            summary = _run_sim(p, args) if args.sim else _run_hw(p, args)
+        except HardwareError as exc:
+            sys.stdout.write("\n")  # below the status line
+            log.error("error: %s (the log so far is kept in %s)", exc, args.out)
+            return 2
     print(
         f"recorded {summary['rows']} ticks to {args.out}: {summary['demonstrations']} "
         f"demonstration(s), {summary['marks']} mark(s)"
@@ -159,9 +170,7 @@ def _run_hw(p: argparse.ArgumentParser, args: argparse.Namespace) -> dict[str, A
 
     if not args.tactile_port:
         p.error("hardware needs --tactile-port too")
-    if args.profile not in PROFILES:
-        p.error(f"unknown gripper profile {args.profile!r}; known: {sorted(PROFILES)}")
-    profile = PROFILES[args.profile]
+    profile = PROFILES[args.profile]  # argparse's choices are the registry's names
     if args.max_force_n is not None:
         profile = dataclasses.replace(profile, max_force_n=args.max_force_n)
     driver = EG2Config.from_ms(
@@ -177,8 +186,17 @@ def _run_hw(p: argparse.ArgumentParser, args: argparse.Namespace) -> dict[str, A
     try:
         gripper.connect()
         opened.append(gripper)
+        log.info(
+            "gripper on %s: profile %s, slave %d, %d baud, %g N at force 1000",
+            args.gripper_port,
+            profile.name,
+            args.slave_id,
+            args.gripper_baud,
+            gripper.max_force_n,
+        )
         tactile.connect()
         opened.append(tactile)
+        log.info("tactile board on %s, %d baud", args.tactile_port, args.tactile_baud)
         if args.arm_port:
             from agpt.hardware.arm_link import ArmLink
 
@@ -186,6 +204,7 @@ def _run_hw(p: argparse.ArgumentParser, args: argparse.Namespace) -> dict[str, A
             link.connect()
             opened.append(link)
             arm = link
+            log.info("arm link on %s", args.arm_port)
         rec = RunRecorder(
             args.out,
             source="hw",

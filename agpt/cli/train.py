@@ -14,19 +14,15 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from agpt.command_line import make_parser
 from agpt.learning.sets import TrainingDataError
 from agpt.learning.train import load_train_config, train_all
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args_in = list(sys.argv[1:] if argv is None else argv)
-    if args_in[:1] == ["stability"]:  # a stability estimator from a table (agpt.learning.table)
-        from agpt.learning.table import main as table_main
-
-        return table_main(args_in[1:])
-    p = argparse.ArgumentParser(
-        prog="agpt-train",
-        description="Train, evaluate and export the three models "
+def _parser() -> argparse.ArgumentParser:
+    p = make_parser(
+        "agpt-train",
+        "Train, evaluate and export the three models "
         "(agpt-train stability --help: a stability estimator from a CSV table)",
     )
     p.add_argument(
@@ -39,11 +35,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument(
         "--set",
         action="append",
-        default=[],
+        default=[],  # shown as nothing: the defaults are the paper's hyper-parameters
         metavar="SECTION.FIELD=VALUE",
         help="override a hyper-parameter, e.g. --set adaptation.epochs=20",
     )
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    if args_in[:1] == ["stability"]:  # a stability estimator from a table (agpt.learning.table)
+        from agpt.learning.table import main as table_main
+
+        return table_main(args_in[1:])
+    args = _parser().parse_args(argv)
     try:
         cfg = load_train_config(args.config, args.set)
         report = train_all(cfg, args.data, args.out, args.report, args.test_data)

@@ -412,7 +412,9 @@ def episode_figure(
         axm.set_xticks([])
         axm.set_yticks([])
     if im is not None:
-        cbar = fig.colorbar(im, cax=fig.add_subplot(column[1, :], label="pad scale"), orientation="horizontal")
+        cbar = fig.colorbar(
+            im, cax=fig.add_subplot(column[1, :], label="pad scale"), orientation="horizontal"
+        )
         cbar.set_label(
             f"taxel counts at t = {t_pad:.2f} s ({why})\nscale: 0 to this run's held maximum",
             fontsize=7.5,

@@ -4,7 +4,7 @@
     agpt-eval tune [--train-objects FILE] [--jobs 2]      # re-tune the slip servo (training set)
     agpt-eval report [--results report/results.json]     # re-render without re-running
 
-``run`` is the default when no subcommand is given. Outputs go under the working directory
+With no command it prints its help and starts nothing. Outputs go under the working directory
 (``report/``) unless ``--out`` says otherwise; ``--executor ray`` runs the sweep on Ray. See
 docs/evaluation.md.
 """
@@ -347,17 +347,19 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--suite-seeds", type=int, default=1, help="seeds per suite case; 0 = no suite")
     p.add_argument("--cases", default="", help="comma-separated suite cases (default: all)")
     p.add_argument("--controllers", default=",".join(CONTROLLERS), help="comma-separated subset")
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
-    p.add_argument("--pour-rate", type=float, default=POUR_RATE_G_S, help="g/s")
+    _add_jobs_arg(p)
+    p.add_argument("--pour-rate", type=float, default=POUR_RATE_G_S, help="pour rate (g/s)")
     p.add_argument("--models", default=str(MODELS_DIR), help="directory with the three models")
     p.add_argument(
-        "--servo", default=str(TUNED_FILE), help="tuned slip servo parameters (default: shipped)"
+        "--servo",
+        default=str(TUNED_FILE),
+        help="tuned slip servo parameters (default: the shipped file, %(default)s)",
     )
     p.add_argument(
         "--tune", action="store_true", help="re-tune the slip servo first (saved in --out)"
     )
     p.add_argument("--train-objects", default="train", help="catalog for --tune (training only)")
-    p.add_argument("--out", default=str(DEFAULT_OUT), help="report directory (./report)")
+    p.add_argument("--out", default=str(DEFAULT_OUT), help="report directory")
     p.add_argument("--quiet", action="store_true", help="no progress bar or per-run lines")
     p.add_argument(
         "--set",
@@ -369,33 +371,80 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     add_executor_args(p)
 
 
+def _add_jobs_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="worker processes, or a local Ray's CPUs (default: %(default)s, this machine's CPUs)",
+    )
+
+
+COMMANDS = ("run", "tune", "report")
+
+
 def make_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="agpt-eval", description=__doc__.split("\n")[0])
-    sub = ap.add_subparsers(dest="cmd")
-    run = sub.add_parser("run", help="Table I protocol + disturbance suite + report")
+    from agpt.command_line import HelpFormatter
+    from agpt.command_line import make_parser as make_command_parser
+
+    ap = make_command_parser(
+        "agpt-eval",
+        __doc__.split("\n")[0].replace("``", "") if __doc__ else None,
+        epilog="agpt-eval COMMAND --help lists the command's options. Outputs go under the\n"
+        "working directory (report/) unless --out says otherwise; see docs/evaluation.md.",
+    )
+    sub = ap.add_subparsers(dest="cmd", metavar="COMMAND", required=True)
+    run = sub.add_parser(
+        "run",
+        help="Table I protocol + disturbance suite + report",
+        description="The Table I protocol, the disturbance suite and the report.",
+        formatter_class=HelpFormatter,
+    )
     _add_run_args(run)
-    t = sub.add_parser("tune", help="grid-search the slip servo on training objects")
-    t.add_argument("--train-objects", default="train")
-    t.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
-    t.add_argument("--pour-rate", type=float, default=POUR_RATE_G_S)
+    t = sub.add_parser(
+        "tune",
+        help="grid-search the slip servo on training objects",
+        description="Grid-search the slip servo's parameters on the training objects.",
+        formatter_class=HelpFormatter,
+    )
+    t.add_argument("--train-objects", default="train", help="catalog to tune on (training only)")
+    _add_jobs_arg(t)
+    t.add_argument("--pour-rate", type=float, default=POUR_RATE_G_S, help="pour rate (g/s)")
     t.add_argument(
         "--servo",
         default=str(DEFAULT_TUNE_OUT),
-        help=f"where to write the parameters ({DEFAULT_TUNE_OUT}; shipped: {TUNED_FILE})",
+        help=f"where to write the parameters (shipped: {TUNED_FILE})",
     )
     t.add_argument("--quiet", action="store_true", help="no progress bar or per-run lines")
     add_executor_args(t)
-    rep = sub.add_parser("report", help="re-render the report from results.json")
-    rep.add_argument("--results", default=str(DEFAULT_OUT / RESULTS_JSON))
-    rep.add_argument("--out", default="")
+    rep = sub.add_parser(
+        "report",
+        help="re-render the report from results.json",
+        description="Re-render the report from a results.json, without re-running.",
+        formatter_class=HelpFormatter,
+    )
+    rep.add_argument(
+        "--results", default=str(DEFAULT_OUT / RESULTS_JSON), help="the results file to render"
+    )
+    rep.add_argument("--out", default="", help="report directory (default: next to --results)")
     return ap
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0].startswith("-"):
-        argv = ["run", *argv]
-    args = make_parser().parse_args(argv)
+    parser = make_parser()
+    if not argv:  # no command: say what there is, start nothing
+        parser.print_help()
+        return 2
+    if argv[0].startswith("-") and argv[0] not in ("-h", "--help", "--version"):
+        parser.print_usage(sys.stderr)
+        print(
+            f"agpt-eval: error: name the command first, e.g. agpt-eval run {' '.join(argv)} "
+            f"(commands: {', '.join(COMMANDS)})",
+            file=sys.stderr,
+        )
+        return 2
+    args = parser.parse_args(argv)
     try:
         if args.cmd == "run":
             data = evaluate(args, argv)

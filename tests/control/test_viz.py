@@ -177,8 +177,8 @@ def test_disturbances_are_timed_from_the_first_hold_and_marked() -> None:
     assert lanes == ["pull 2.50 N, ramp 1 s", "pour 25 g/s", "state"]
     # the pour's bar ends where the water stopped rising (the object was full), not at 62.8 s
     bars = axes["timeline"].collections
-    pour = [b for b in bars if b.get_hatch() == "//"][0]
-    (x0, y0), (x1, _y1) = pour.get_paths()[0].get_extents().get_points()
+    pour = next(b for b in bars if b.get_hatch() == "//")
+    (x0, _y0), (x1, _y1) = pour.get_paths()[0].get_extents().get_points()
     assert x0 == pytest.approx(2.8)
     assert x1 == pytest.approx(700 / RATE_HZ, abs=1.5 / RATE_HZ)
 

@@ -128,9 +128,9 @@ def test_bad_catalog_is_a_clear_error(
 def test_missing_catalog_and_unknown_object(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    assert cli.main(["--objects", str(tmp_path / "nope.toml"), "--quiet"]) == 2
+    assert cli.main(["run", "--objects", str(tmp_path / "nope.toml"), "--quiet"]) == 2
     assert "cannot read object catalog" in capsys.readouterr().err
-    assert cli.main(["--object", "teapot", "--quiet"]) == 2
+    assert cli.main(["run", "--object", "teapot", "--quiet"]) == 2
     assert "teapot" in capsys.readouterr().err
 
 
