@@ -443,9 +443,9 @@ class LeRobotWriter:
         self._calibration.append(
             {
                 "episode_index": e,
-                "offset_counts": np.round(cal.offset_counts, 4).tolist(),
+                "offset_counts": np.round(cal.offset_counts, 3).tolist(),
                 "gain": np.round(cal.gain, 6).tolist(),
-                "noise_counts": np.round(cal.noise_counts, 4).tolist(),
+                "noise_counts": np.round(cal.noise_counts, 3).tolist(),
             }
         )
         self._frames += n
@@ -494,7 +494,7 @@ class LeRobotWriter:
                 json.dumps(stats, indent=4) + "\n", encoding="utf-8"
             )
             info = self._info()
-            (self.stage / INFO_PATH).write_text(json.dumps(info, indent=4) + "\n", encoding="utf-8")
+            (self.stage / INFO_PATH).write_text(info_json(info), encoding="utf-8")
             old = self.root.parent / f"{self.stage.name}.old"
             if self.root.exists():
                 os.replace(self.root, old)
@@ -634,6 +634,20 @@ class LeRobotWriter:
                 "columns": [c.as_json() for c in self.columns],
             },
         }
+
+
+def info_json(info: Mapping[str, Any]) -> str:
+    """info.json's text: indented as LeRobot writes it, each episode's calibration on a line."""
+    agpt_block = dict(info.get("agpt", {}))
+    cal = dict(agpt_block.get("calibration", {}))
+    lines = [json.dumps(e) for e in cal.get("episodes", [])]
+    tokens = [f"@calibration-{k}@" for k in range(len(lines))]
+    cal["episodes"] = tokens
+    agpt_block["calibration"] = cal
+    text = json.dumps({**info, "agpt": agpt_block}, indent=4)
+    for token, line in zip(tokens, lines, strict=True):
+        text = text.replace(json.dumps(token), line, 1)
+    return text + "\n"
 
 
 # -- reading ------------------------------------------------------------------------------------

@@ -1,7 +1,7 @@
-"""LeRobot v3.0 datasets: the export follows LeRobot's layout (its own writer's sample under
-/work/shared is the reference), LeRobot's reader opens it, logs -> export -> build gives the sets
-of logs -> build row for row, and bad datasets are refused with one line naming file and field,
-nothing written."""
+"""LeRobot v3.0 datasets: the export follows LeRobot's layout (a sample written by its own
+writer, lerobot_v30_sample/, is the reference), LeRobot's reader opens it, logs -> export ->
+build gives the sets of logs -> build row for row, and bad datasets are refused with one line
+naming file and field, nothing written."""
 
 from __future__ import annotations
 
@@ -32,8 +32,8 @@ from agpt.hardware.tactile import Calibration
 from agpt.sim.catalog import load_builtin_objects
 
 ROOT = Path(__file__).resolve().parents[2]
-#: LeRobot's own writer's output (lerobot-dataset 0.4.4): the reference layout.
-SAMPLE = Path("/work/shared/data/lerobot_v30_sample")
+#: LeRobot's own writer's output (lerobot-dataset 0.4.4, its README says how): the reference.
+SAMPLE = Path(__file__).parent / "lerobot_v30_sample"
 TRIALS, SEED = 6, 5  # trial 0 is a careless one that drops: every segment kind occurs
 PARTS = (*SETS, "episodes")
 DATA_FILE = "data/chunk-000/file-000.parquet"
@@ -97,8 +97,6 @@ def test_logs_export_build_gives_the_sets_of_logs_build_row_for_row(made: dict[s
 
 def test_export_follows_lerobots_own_layout(made: dict[str, Path]) -> None:
     ex, ref = made["export"], SAMPLE
-    if not (ref / "meta" / "info.json").is_file():
-        pytest.skip(f"LeRobot's sample dataset is not at {ref}")
     files = sorted(str(p.relative_to(ex)) for p in ex.rglob("*") if p.is_file())
     want = sorted(str(p.relative_to(ref)) for p in ref.rglob("*") if p.is_file())
     assert files == [f for f in want if f != "README.md"]
@@ -371,8 +369,6 @@ def test_bad_lerobot_datasets_are_refused_naming_file_and_field(
 def test_lerobot_sample_reads_and_is_refused_for_want_of_marks(tmp_path: Path) -> None:
     """A dataset written by LeRobot itself reads (its synthetic tactile frame i is all i), and
     the build refuses it in one line: nothing says where a grasp held."""
-    if not (SAMPLE / "meta" / "info.json").is_file():
-        pytest.skip(f"LeRobot's sample dataset is not at {SAMPLE}")
     log = read_lerobot(SAMPLE)
     assert (
         log.table.num_rows == 100
