@@ -8,6 +8,7 @@ filled part to a writer.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -18,6 +19,8 @@ from agpt.data.schema import Column
 from agpt.hardware.base import N_TAXELS, GripperState, TactileFrame
 
 TIMING_STAGES = ("read", "features", "core", "fsm", "safety", "write")
+#: ``observation.gripper_status`` of a tick whose gripper read failed (no GripperStatus code).
+READ_FAILED = -1
 
 #: The controller's own columns, beyond the standard run-log ones: named, typed and described
 #: here once; the tick log stores them (floats as float64, the rest as int64) and the run-log
@@ -31,6 +34,12 @@ CONTROLLER_COLUMNS: tuple[Column, ...] = (
     Column("safety.clamped", "int32", "", "bits: 1 force cap, 2 opening floor, 4 rate limit"),
     Column("fsm.state", "int8", "", "state code (agpt.control.states.STATE_CODES)"),
     Column("arm.moving", "bool", "", "the arm reported a move in progress (for exact replay)"),
+    # What the loop read at full precision, so that a replay serves the very same numbers
+    # (timestamp is shifted to the episode's start, observation.force_n is float32).
+    Column("replay.clock_s", "float64", "s", "the backend's clock at the tick (sim or monotonic)"),
+    Column("replay.tactile_t_s", "float64", "s", "host receive time of the frame, NaN = none"),
+    Column("replay.force_n", "float64", "N", "measured grip force as the loop read it"),
+    Column("replay.gripper_age_s", "float64", "s", "the gripper state's age at the device"),
     *(
         Column(f"timing.{s}_us", "float32", "us", f"time of the {s} stage of the tick")
         for s in (*TIMING_STAGES, "compute")
@@ -109,17 +118,25 @@ class TickLog:
         k = self.n
         f, n = self.f64, self.i64
         f["timestamp"][k] = t_s
+        f["replay.clock_s"][k] = t_s
         n["frame_index"][k] = tick
         if frame is not None:
             self.tactile[k] = frame.counts
             n["observation.tactile_seq"][k] = frame.seq
             n["observation.tactile_t_us"][k] = frame.t_us
+            f["replay.tactile_t_s"][k] = frame.t_s
+        else:
+            f["replay.tactile_t_s"][k] = math.nan
         if gs is not None:
             f["observation.opening"][k] = gs.opening
             f["observation.force"][k] = gs.force
             f["observation.force_n"][k] = gs.force_n
+            f["replay.force_n"][k] = gs.force_n
             n["observation.gripper_status"][k] = int(gs.status)
             n["observation.error_code"][k] = gs.error_code
+        else:
+            # A failed read: the replay fails it too (the row's other readings are zeros).
+            n["observation.gripper_status"][k] = READ_FAILED
         self.pose[k] = pose
         f["core.score"][k] = out[0]
         f["core.margin"][k] = out[1]

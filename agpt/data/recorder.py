@@ -231,11 +231,16 @@ class RunRecorder:
         return ep
 
     def write_rows(self, table: pa.Table) -> None:
-        """Bulk-append rows as they are (indices kept): a dataset set drawn from episodes."""
+        """Bulk-append rows as they are (indices kept): a dataset set drawn from episodes, or
+        a controller's ticks in batches. Rows of the open episode (if one was begun) count
+        towards its ``frames``."""
         self._check_open()
         t = self._conform(table)
         self.flush()
         if t.num_rows:
+            if self._episode >= 0 and "frames" not in self._episodes[-1]:
+                ep = np.asarray(t.column("episode_index").to_numpy())
+                self._frame += int(np.count_nonzero(ep == self._episode))
             self._write_chunk(t)
             self._write_meta(throttle=True)
 

@@ -24,7 +24,8 @@ integrates physics: the log is the world.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -50,6 +51,14 @@ from agpt.profiles import EG2_SIM, GripperProfile
 
 class ReplayError(HardwareError):
     """Replay misuse: reading before connect() served a row, not connected, no such episode."""
+
+
+class RecordedReadFailure(HardwareError):
+    """The recorded run's gripper read failed at this row; the replay fails it too."""
+
+
+#: ``observation.gripper_status`` of a row whose gripper read failed (agpt.control.runlog).
+READ_FAILED = -1
 
 
 @dataclass(frozen=True, slots=True)
@@ -95,6 +104,20 @@ class _Episode:
         else:
             self.arm_moving = np.zeros(self.n, dtype=bool)
         self.phase = table.column("phase").to_pylist()
+        # What the controller read at full precision (its run logs have these columns): the
+        # backend's clock, the frame's receive time, the grip force, the gripper state's age.
+        # Without them: the episode's time, the frame as of its tick, float32 force, age 0.
+        names = table.column_names
+        exact = "replay.clock_s" in names
+        self.exact = exact
+        self.clock = col("replay.clock_s").astype(np.float64) if exact else self.timestamp
+        self.frame_t_s = col("replay.tactile_t_s").astype(np.float64) if exact else self.timestamp
+        self.force_n_exact = col("replay.force_n").astype(np.float64) if exact else self.force_n
+        self.age_s = (
+            col("replay.gripper_age_s").astype(np.float64)
+            if "replay.gripper_age_s" in names
+            else np.zeros(self.n)
+        )
 
 
 class ReplayBackend(Backend):
@@ -105,8 +128,23 @@ class ReplayBackend(Backend):
     tactile: ReplayTactile
     arm: ReplayArm
 
-    def __init__(self, table: pa.Table, *, gripper: GripperProfile = EG2_SIM) -> None:
-        """``gripper``: the recorded gripper's mechanics (the log holds device units)."""
+    def __init__(
+        self,
+        table: pa.Table,
+        *,
+        gripper: GripperProfile = EG2_SIM,
+        meta: dict[str, Any] | None = None,
+    ) -> None:
+        """``gripper``: the recorded gripper's mechanics (the log holds device units); a
+        controller log's ``meta`` (its ``controller`` key) overrides it with the recorded one."""
+        self.meta: dict[str, Any] = dict(meta or {})
+        recorded = (self.meta.get("controller") or {}).get("gripper")
+        if recorded:
+            gripper = replace(
+                gripper,
+                max_force_n=float(recorded["max_force_n"]),
+                stroke_mm=float(recorded["stroke_mm"]),
+            )
         order = np.argsort(np.asarray(table.column("frame_index").to_numpy()), kind="stable")
         #: The episode's rows in frame order, as recorded.
         self.table = table.take(pa.array(order))
@@ -129,7 +167,7 @@ class ReplayBackend(Backend):
         ep = eps[0] if episode is None else episode
         if ep not in eps:
             raise ReplayError(f"{path}: no episode {ep} (have {eps[0]}..{eps[-1]})")
-        return cls(log.episode(ep))
+        return cls(log.episode(ep), meta=log.meta)
 
     # -- time ----------------------------------------------------------------------------------
     def __len__(self) -> int:
@@ -147,8 +185,9 @@ class ReplayBackend(Backend):
 
     @property
     def t_s(self) -> float:
+        """The recorded clock of the row being served (the backend's, as the run read it)."""
         self._require_row()
-        return float(self._ep.timestamp[self._i])
+        return float(self._ep.clock[self._i])
 
     @property
     def phase(self) -> str:
@@ -211,7 +250,7 @@ class ReplayBackend(Backend):
             seq=int(e.seq[i]),
             t_us=int(e.t_us[i]),
             counts=e.tactile[i].copy(),
-            t_s=float(e.timestamp[i]),
+            t_s=float(e.frame_t_s[i]),
         )
 
 
@@ -275,11 +314,13 @@ class ReplayGripper(Gripper):
         i = self._check()
         e = self._b._ep
         status = int(e.status[i])
+        if status == READ_FAILED:
+            raise RecordedReadFailure(f"the recorded run's gripper read failed at row {i}")
         return GripperState(
-            t_s=float(e.timestamp[i]),
+            t_s=float(e.clock[i]),
             opening=int(e.opening[i]),
             force=int(e.force[i]),
-            force_n=float(e.force_n[i]),
+            force_n=float(e.force_n_exact[i]),
             status=GripperStatus(status)
             if status in GripperStatus._value2member_map_
             else GripperStatus.UNKNOWN,
@@ -296,6 +337,10 @@ class ReplayGripper(Gripper):
         recorded, sent = self._b.recorded_command()
         self.commands.append(CommandRecord(int(self._b._ep.frame_index[i]), given, recorded, sent))
         return given
+
+    def state_age_s(self) -> float:
+        """The recorded state's age at the device, as the run's loop read it."""
+        return float(self._b._ep.age_s[self._check()])
 
     def stop(self) -> None:
         self._check()
@@ -315,7 +360,7 @@ class ReplayArm(ArmPose):
         i = self._b._require_row()
         p = self._b._ep.pose[i]
         return Pose(
-            t_s=float(self._b._ep.timestamp[i]), position_m=p[:3].copy(), quat_wxyz=p[3:].copy()
+            t_s=float(self._b._ep.clock[i]), position_m=p[:3].copy(), quat_wxyz=p[3:].copy()
         )
 
     def is_moving(self) -> bool:
