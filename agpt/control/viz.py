@@ -293,7 +293,7 @@ def episode_figure(
         strip.text(
             1.0,
             -0.5,
-            "disturbances: none known to the controller (hardware: the rig's own)"
+            "disturbances: not known to the controller on hardware"
             if not has_sim
             else "no disturbance",
             transform=strip.get_yaxis_transform(),
