@@ -197,9 +197,13 @@ def _plan_log(path: Path, settle_s: float) -> _LogPlan:
                 if lerobot
                 else f"log {path}: meta.json has no info.max_force_n"
             )
+            how = (
+                'add "agpt": {"max_force_n": F} to info.json'
+                if lerobot
+                else "agpt-teleop records it"
+            )
             raise DatasetError(
-                f"{where} (the grip force of set-point 1000, N): label.dforce_n needs it "
-                "(agpt-teleop records it)"
+                f"{where} (the grip force of set-point 1000, N): label.dforce_n needs it ({how})"
             )
         try:
             segments_from_marks(

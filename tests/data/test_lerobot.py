@@ -399,3 +399,88 @@ def test_export_refuses_a_bad_log_and_writes_nothing(made: dict[str, Path], tmp_
     assert dataset_main(["export", "--logs", str(logs), "--out", str(out), "--quiet"]) == 2
     assert not out.exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".export")]
+
+
+@pytest.mark.slow
+@pytest.mark.train
+# Three episodes: some of agpt-train's held-out folds have one class (its figures say so).
+@pytest.mark.filterwarnings("ignore::sklearn.exceptions.UndefinedMetricWarning")
+# LeRobot's writer, on its statistics of the bool mark features.
+@pytest.mark.filterwarnings("ignore:Converting input from bool:RuntimeWarning")
+def test_a_dataset_written_by_lerobots_writer_builds_and_trains(
+    made: dict[str, Path], monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """A set recorded elsewhere: three of the trials written by LeRobot's own writer
+    (``LeRobotDataset.create``, ``add_frame``, ``save_episode``, ``finalize``) with LeRobot's
+    three features, the marks as bool features and nothing else of agpt's; info.json given the
+    force scale. It builds the sets the trials' logs build (the same points, the same labels but
+    ``label.dforce_n``, which reads the grip in newtons: here force x max_force_n / 1000) and
+    ``agpt-train`` trains the three models from them."""
+    pytest.importorskip("torch")
+    LeRobotDataset = _lerobot_dataset_class(monkeypatch, tmp_path)
+    from agpt.cli.train import main as train_main
+
+    picks = (0, 2, 5)  # the careless trial's drop, two held ones, three objects
+    src = pq.read_table(made["export"] / DATA_FILE)
+    tasks = pq.read_table(made["export"] / "meta" / "tasks.parquet")
+    kinds = [c[len("mark.") :] for c in src.column_names if c.startswith("mark.")]
+    features: dict[str, dict[str, Any]] = {
+        "observation.state": {"dtype": "float32", "shape": (3,),
+                              "names": ["opening", "force", "arm_z_m"]},
+        "observation.tactile": {"dtype": "float32", "shape": (2, 4, 4),
+                                "names": ["pad", "row", "column"]},
+        "action": {"dtype": "float32", "shape": (3,), "names": ["opening", "speed", "force"]},
+        **{f"mark.{k}": {"dtype": "bool", "shape": (1,), "names": None} for k in kinds},
+    }  # fmt: skip
+    root = tmp_path / "recorded_elsewhere"
+    ds = LeRobotDataset.create(
+        "lab/elsewhere", fps=160, features=features, root=root, robot_type="eg2",
+        use_videos=False,
+    )  # fmt: skip
+    ep = src.column("episode_index").to_numpy()
+    values = {
+        k: np.asarray(src.column(k).to_pylist(), dtype=np.float32)
+        for k in ("observation.state", "observation.tactile", "action")
+    }
+    marks = {k: src.column(f"mark.{k}").to_numpy(zero_copy_only=False) for k in kinds}
+    task_of = tasks.column("__index_level_0__").to_pylist()
+    task_index = src.column("task_index").to_numpy()
+    for e in picks:
+        for r in np.flatnonzero(ep == e):
+            frame: dict[str, Any] = {k: v[r] for k, v in values.items()}
+            frame.update({f"mark.{k}": np.array([bool(v[r])]) for k, v in marks.items()})
+            frame["task"] = task_of[task_index[r]]
+            ds.add_frame(frame)
+        ds.save_episode()
+    ds.finalize()
+    out = tmp_path / "sets"
+    assert dataset_main(["build", "--logs", str(root), "--out", str(out), "--quiet"]) == 2
+    _edit_info(root, lambda i: i.update(agpt={"max_force_n": 20.0}))  # the lab's force scale
+    assert dataset_main(["build", "--logs", str(root), "--out", str(out), "--quiet"]) == 0
+    logs = sorted(made["logs"].iterdir())
+    ref = tmp_path / "ref"
+    args = [str(logs[e]) for e in picks]
+    assert dataset_main(["build", "--logs", *args, "--out", str(ref), "--quiet"]) == 0
+    ca, cb = (json.loads((d / "dataset_card.json").read_text()) for d in (ref, out))
+    for key in ("counts", "label_balance", "episode_outcomes", "per_object"):
+        assert ca[key] == cb[key], key
+    for name in SETS:
+        a, b = read_log(ref / name).table, read_log(out / name).table
+        for col in (
+            "episode_index",
+            "frame_index",
+            "observation.opening",
+            "action.opening",
+            "label.segment",
+            "label.stable",
+            "label.target_opening",
+            "label.dtheta",
+        ):
+            assert a.column(col).equals(b.column(col)), (name, col)  # fmt: skip
+    models = tmp_path / "models"
+    rc = train_main(["--data", str(out), "--out", str(models), "--report", str(tmp_path / "r"),
+                     "--set", "val_objects=1", "--set", "grasp.epochs=3",
+                     "--set", "adaptation.epochs=2"])  # fmt: skip
+    assert rc == 0
+    for name in ("initial_grasp", "stability", "adaptation"):
+        assert (models / f"{name}.safetensors").stat().st_size > 0, name
