@@ -320,8 +320,15 @@ class LeRobotWriter:
         overwrite: bool = False,
     ) -> None:
         self.root = Path(root)
-        if self.root.exists() and any(self.root.iterdir()) and not overwrite:
-            raise LeRobotFormatError(f"{self.root}: not empty (pass --overwrite to replace it)")
+        if self.root.exists() and (not self.root.is_dir() or any(self.root.iterdir())):
+            if not is_lerobot_root(self.root):
+                raise LeRobotFormatError(
+                    f"{self.root}: exists and is not a LeRobot dataset (not replacing it)"
+                )
+            if not overwrite:
+                raise LeRobotFormatError(
+                    f"{self.root}: already holds a LeRobot dataset (pass --overwrite to replace it)"
+                )
         self.columns = list(columns)
         names = [c.name for c in self.columns]
         missing = [c.name for c in BASE_COLUMNS if c.name not in names]
@@ -1166,7 +1173,7 @@ _TASK = re.compile(r"^hold the (\S+?)(?: through .*)?$")
 
 def task_string(object_name: str | None, disturbance: str | None = None) -> str:
     """An episode's task string: "hold the <object>[ through a <disturbance>]"."""
-    task = f"hold the {object_name or 'object'}"
+    task = f"hold the {object_name if object_name and object_name != '?' else 'object'}"
     return f"{task} through a {disturbance}" if disturbance else task
 
 

@@ -137,9 +137,10 @@ def export_lerobot(
             for p, m, n in zip(paths, metas, lengths, strict=True)
         ],
     }
-    forces = {g.get("max_force_n") for g in grippers}
+    # The force scale the logs recorded (a controller run records none: its episodes get none).
+    forces = {m.get("info", {}).get("max_force_n") for m in metas}
     if len(forces) == 1 and isinstance(next(iter(forces)), int | float):
-        agpt_info["max_force_n"] = float(next(iter(forces)))  # type: ignore[arg-type]
+        agpt_info["max_force_n"] = float(next(iter(forces)))
     done = 0
     with LeRobotWriter(
         out,

@@ -40,9 +40,14 @@ DATA_FILE = "data/chunk-000/file-000.parquet"
 EPISODES_FILE = "meta/episodes/chunk-000/file-000.parquet"
 
 
-def differing(a: pa.Table, b: pa.Table) -> list[str]:
-    """Names of the columns that differ (NaN equals NaN); [] if the tables are equal."""
-    if a.schema.remove_metadata() != b.schema.remove_metadata():
+def differing(a: pa.Table, b: pa.Table, *, nullable: bool = True) -> list[str]:
+    """Names of the columns that differ (NaN equals NaN); [] if the tables are equal.
+    ``nullable=False``: the columns' names and types only (a build, and so an export, declares
+    a caller's columns nullable)."""
+    if not nullable:
+        if [(f.name, f.type) for f in a.schema] != [(f.name, f.type) for f in b.schema]:
+            return ["<schema>"]
+    elif a.schema.remove_metadata() != b.schema.remove_metadata():
         return ["<schema>"]
     if a.num_rows != b.num_rows:
         return ["<rows>"]
@@ -484,3 +489,44 @@ def test_a_dataset_written_by_lerobots_writer_builds_and_trains(
     assert rc == 0
     for name in ("initial_grasp", "stability", "adaptation"):
         assert (models / f"{name}.safetensors").stat().st_size > 0, name
+
+
+def test_a_controller_run_exports_and_reads_back_exactly(tmp_path: Path) -> None:
+    """agpt-controller's run log (no marks, its own core.* fsm.* timing.* columns, no force
+    scale recorded): exported, every column of every row reads back as the log has it."""
+    from agpt.cli.controller import main as controller_main
+
+    runs = tmp_path / "runs"
+    assert controller_main(["--duration", "1.5", "--out", str(runs), "--no-png"]) == 0
+    (run,) = [p for p in runs.iterdir() if p.is_dir()]
+    ex = tmp_path / "export"
+    assert dataset_main(["export", "--logs", str(run), "--out", str(ex), "--quiet"]) == 0
+    info = _info(ex)
+    assert "core.score" in info["features"] and "fsm.state" in info["features"]
+    assert info["robot_type"] == "eg2-sim" and "max_force_n" not in info["agpt"]
+    log = read_log(run)
+    back = read_lerobot(ex)
+    assert back.table.column_names == log.table.column_names
+    assert differing(log.table, back.table, nullable=False) == []
+    (entry,) = back.meta["episodes"]
+    assert entry["marks"] == [] and "max_force_n" not in entry
+    assert entry["task"] == f"hold the {log.meta['object']}"
+    # Built, it is refused as its log is: nothing says where a grasp held.
+    assert dataset_main(["build", "--logs", str(ex), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+
+
+def test_export_replaces_only_a_lerobot_dataset(made: dict[str, Path], tmp_path: Path) -> None:
+    log = sorted(made["logs"].iterdir())[3]
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "keep.txt").write_text("mine")
+    args = ["export", "--logs", str(log), "--quiet", "--out"]
+    assert dataset_main([*args, str(other), "--overwrite"]) == 2
+    assert [p.name for p in other.iterdir()] == ["keep.txt"]
+    ex = tmp_path / "ex"
+    assert dataset_main([*args, str(ex)]) == 0
+    assert dataset_main([*args, str(ex)]) == 2  # already there
+    assert dataset_main(["export", "--logs", *map(str, sorted(made["logs"].iterdir())[:2]),
+                         "--quiet", "--out", str(ex), "--overwrite"]) == 0  # fmt: skip
+    assert _info(ex)["total_episodes"] == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ex", "notes"]
