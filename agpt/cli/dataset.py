@@ -135,7 +135,9 @@ def _parser() -> argparse.ArgumentParser:
         "--logs", nargs="+", required=True, type=Path, metavar="DIR", help="run logs or folders"
     )
     x.add_argument("--out", required=True, type=Path, metavar="DIR", help="the dataset's root")
-    x.add_argument("--overwrite", action="store_true", help="replace a dataset already in --out")
+    x.add_argument(
+        "--overwrite", action="store_true", help="replace a LeRobot dataset already in --out"
+    )
     x.add_argument("--quiet", action="store_true", help="no progress line")
     return p
 
