@@ -30,7 +30,8 @@ half of the run); and the loop rate and overruns over all episodes.
 
 The budgets default to this shared box's (``SHARED_BOX_*``); ``--watchdog-ms 50 --stale-ms 300``
 runs the shipped lab-PC ones. The report gives the worst tactile-frame and gripper-state ages
-per episode, the figures the budgets are sized from.
+per episode, the figures the budgets are sized from, and the oldest frame a tick read, as the
+watchdog judges it (from the tick log), with the state the loop was in.
 
 Exit code 0 when every episode ended as expected, with no traceback and flat memory.
 """
@@ -90,6 +91,10 @@ class Episode:
     #: (what the staleness limit and the watchdog are measured against; ms).
     max_state_age_ms: float = 0.0
     max_tactile_age_ms: float = 0.0
+    #: The oldest frame a tick read, as the watchdog judged it (the tick's clock minus the
+    #: frame's receive time, from the tick log), and the state the loop was in (ms, state).
+    loop_tactile_age_ms: float = 0.0
+    loop_tactile_age_state: str = ""
     injected: dict[str, int] = field(default_factory=dict)
     rss_mib: float = 0.0
     wall_s: float = 0.0
@@ -217,6 +222,7 @@ class Soak:
             ep.worst_gap_ms = float(gl.get("worst_gap_ms", 0.0))
             ep.max_state_age_ms = float(gl.get("max_age_ms", 0.0))
             ep.max_tactile_age_ms = float(summary.link.get("tactile", {}).get("worst_age_ms", 0.0))
+            ep.loop_tactile_age_ms, ep.loop_tactile_age_state = loop_frame_age(ctrl)
             ep.injected = {
                 f"{where}.{kind}": n
                 for where, inj in (("modbus", rig.gripper_faults), ("tactile", rig.tactile_faults))
@@ -382,6 +388,22 @@ class Soak:
         }
 
 
+def loop_frame_age(ctrl: Any) -> tuple[float, str]:
+    """The oldest tactile frame any tick of ``ctrl``'s run read (ms: the tick's clock minus the
+    frame's host receive time, what the watchdog compares) and the state it was read in."""
+    import numpy as np
+
+    from agpt.control.states import STATE_CODES
+
+    log = ctrl.log
+    age_s = log.f64["replay.clock_s"][: log.n] - log.f64["replay.tactile_t_s"][: log.n]
+    if not np.isfinite(age_s).any():
+        return 0.0, ""
+    k = int(np.nanargmax(age_s))
+    names = {code: state.value for state, code in STATE_CODES.items()}
+    return 1000.0 * float(age_s[k]), names.get(int(log.i64["fsm.state"][k]), "?")
+
+
 def stall_figures(eps: list[Episode]) -> dict[str, Any]:
     """Percentiles of the per-episode worst ages (ms), from the episodes where the device in
     question had no fault injected (a stalled stream's age is the fault, not a stall)."""
@@ -391,8 +413,13 @@ def stall_figures(eps: list[Episode]) -> dict[str, Any]:
         for e in eps
         if e.fault not in ("silence_200ms", "crc_burst", "gripper_vanish", "device_fault")
     ]
+    loop_clean = [e.loop_tactile_age_ms for e in eps if "tactile" not in e.fault]
     out: dict[str, Any] = {}
-    for name, values in (("tactile_age_ms", tactile_clean), ("state_age_ms", gripper_clean)):
+    for name, values in (
+        ("tactile_age_ms", tactile_clean),
+        ("loop_tactile_age_ms", loop_clean),
+        ("state_age_ms", gripper_clean),
+    ):
         v = sorted(values)
         out[name] = {
             "episodes": len(v),
@@ -400,6 +427,12 @@ def stall_figures(eps: list[Episode]) -> dict[str, Any]:
             "p99": v[min(len(v) - 1, int(0.99 * len(v)))] if v else 0.0,
             "max": v[-1] if v else 0.0,
         }
+    worst = max(
+        (e for e in eps if "tactile" not in e.fault),
+        key=lambda e: e.loop_tactile_age_ms,
+        default=None,
+    )
+    out["loop_tactile_age_ms"]["worst_state"] = worst.loop_tactile_age_state if worst else ""
     return out
 
 
@@ -426,11 +459,16 @@ def format_report(r: dict[str, Any]) -> str:
         f"{link['worst_gap_ms']:.0f} ms"
     )
     st = r["stalls"]
-    ta, sa = st["tactile_age_ms"], st["state_age_ms"]
+    ta, sa, la = st["tactile_age_ms"], st["state_age_ms"], st["loop_tactile_age_ms"]
     lines.append(
         f"  worst per episode (no fault on that device): tactile frame {ta['median']:.0f} ms "
         f"median, {ta['p99']:.0f} ms p99, {ta['max']:.0f} ms max; gripper state "
         f"{sa['median']:.0f} / {sa['p99']:.0f} / {sa['max']:.0f} ms"
+    )
+    lines.append(
+        f"  oldest frame a tick read (what the watchdog judges): {la['median']:.0f} ms median, "
+        f"{la['p99']:.0f} ms p99, {la['max']:.0f} ms max"
+        + (f" (in {la['worst_state']})" if la.get("worst_state") else "")
     )
     return "\n".join(lines)
 

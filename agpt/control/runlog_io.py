@@ -124,6 +124,9 @@ class RunLogWriter:
             **meta,
         )
         self.recorder.meta["controller"] = run_meta(ctrl, object_width_mm=object_width_mm)
+        # The first conversion of this table's columns happens now, before the run (see
+        # RunRecorder.warm_up: a first flush during the run stalled the tactile reader).
+        self.recorder.warm_up(self._table(0, 0))
         self.recorder.begin_episode()
         self._done = 0
         self._stop = threading.Event()

@@ -148,7 +148,19 @@ class RunRecorder:
             "episodes": self._episodes,
         }
         self._write_meta()
+        self.warm_up()
         _OPEN.add(self)
+
+    def warm_up(self, table: pa.Table | None = None) -> None:
+        """Convert, cast and encode an empty table (or ``table``) in memory, not on disk.
+
+        The first Arrow conversion in a process imports pandas (pyarrow looks for it), about a
+        second, and loading its extension modules holds the interpreter for tens of
+        milliseconds at a time: done inside a run, in the writer thread's first flush, it
+        stalled the hardware path's tactile reader thread past the 50 ms watchdog. Done here,
+        before the run starts, every flush after it is plain work."""
+        t = self._arrow_schema.empty_table() if table is None else self._conform(table)
+        pq.write_table(t, pa.BufferOutputStream(), compression=COMPRESSION)
 
     # -- context manager ------------------------------------------------------------------------
     def __enter__(self) -> RunRecorder:
