@@ -173,3 +173,27 @@ def test_hardware_diagnostics_go_through_logging(
 
     assert main([*args, "-qq"]) == 2
     assert capsys.readouterr().err == ""
+
+
+@pytest.mark.parametrize(
+    ("module", "args", "first"),
+    [
+        ("agpt.cli.controller", ["--backend", "hw", "-v"], "agpt-controller: gripper: "),
+        ("agpt.cli.emulate", ["--object", "no_such_object"], "agpt-emulate: error: "),
+    ],
+)
+def test_diagnostics_reach_stderr_under_python_m(
+    tmp_path: Path, module: str, args: list[str], first: str
+) -> None:
+    """Run as ``python -m`` (how the tests and the docs start them) the module is ``__main__``:
+    its diagnostics still go through the agpt loggers, with the command's prefix."""
+    if module == "agpt.cli.controller":
+        args = [
+            *args, "--gripper-port", str(tmp_path / "no-gripper"),
+            "--tactile-port", str(tmp_path / "no-board"), "--out", str(tmp_path / "runs"),
+        ]  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-m", module, *args], capture_output=True, text=True, cwd=tmp_path
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.splitlines()[0].startswith(first), proc.stderr

@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from agpt.control.loop import Controller
     from agpt.control.viz import DisturbanceSpan, LiveView
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("agpt.cli.controller")  # not __name__: "__main__" under python -m
 
 #: The simulator run places the object at this time unless told otherwise (the whole cycle).
 SIM_RELEASE_AT_S = 11.0

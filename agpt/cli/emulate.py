@@ -25,7 +25,7 @@ from agpt.hardware.profiles import EG2_4C2, FramedGripperProfile, get_profile
 from agpt.rigs.config import RigConfig, RigStatus
 from agpt.rigs.sim_rig import SimRig
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("agpt.cli.emulate")  # not __name__: "__main__" under python -m
 #: How loud the rig's events are: an injected fault is a warning, a failed simulation an error.
 _EVENT_LEVELS = {"fault": logging.WARNING, "error": logging.ERROR}
 

@@ -26,7 +26,7 @@ from agpt.hardware.base import (
 )
 from agpt.hardware.errors import HardwareError
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("agpt.cli.teleop")  # not __name__: "__main__" under python -m
 
 
 def _paced(step: Callable[[], float], speed_factor: float) -> Callable[[], float]:
