@@ -34,9 +34,15 @@ def package_version() -> str:
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
-    """Keeps the description's and epilog's line breaks, and appends ``(default: ...)`` to every
-    option whose default says something (not None, False or empty) and whose help does not
-    already quote it with ``%(default)s``."""
+    """Keeps the line breaks of a description or epilog that has some (a docstring's examples)
+    and wraps one that has none, and appends ``(default: ...)`` to every option whose default
+    says something (not None, False or empty) and whose help does not already quote it with
+    ``%(default)s``."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        if "\n" in text.strip():
+            return super()._fill_text(text, width, indent)
+        return argparse.HelpFormatter._fill_text(self, text, width, indent)
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
         text = action.help or ""
