@@ -53,9 +53,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--arm",
         choices=("program", "link"),
-        default="program",
-        help="program: the rig lifts on its own once the squeeze is steady; link: serve the arm "
-        "link (a third pty) and let the controller move the arm (agpt-controller --arm-port)",
+        default="link",
+        help="link: serve the arm link (a third pty; the printed command passes it as "
+        "--arm-port) and let the controller move the arm; program: the rig plays a lab's arm "
+        "program and lifts on its own once both pads squeeze 1 N with the opening steady",
     )
     f = p.add_argument_group("faults (times in seconds after the lift has arrived)")
     f.add_argument("--crc-p", type=float, default=0.0, help="bad-CRC rate on Modbus replies")
@@ -114,8 +115,7 @@ def _format_status(s: RigStatus) -> str:
     return (
         f"t {s.sim_t_s:7.2f} s  {s.phase:<7}  opening {s.opening:4d}  force {s.force_n:5.1f} N  "
         f"pads {s.pad_force_n[0]:4.1f}/{s.pad_force_n[1]:4.1f} N  lift {s.lift_mm:4.1f} mm  "
-        f"water {s.water_g:5.1f} g  {'held' if s.held else 'free'}"
-        f"{'  DROPPED' if s.dropped else ''}  modbus {s.modbus_requests} req / "
+        f"water {s.water_g:5.1f} g  {s.object_state}  {s.protocol} {s.gripper_requests} req / "
         f"{s.setpoint_writes} cmd  frames {s.tactile_frames}"
         + (f"  skipped {s.frames_skipped}" if s.frames_skipped else "")
     )
@@ -170,17 +170,26 @@ def _main(args: argparse.Namespace) -> int:
         aport = str(links[2]) if len(links) > 2 else rig.arm_port
         arm_opt = f" --arm-port {aport}" if aport else ""
         p = config.profile
+        force_n = rig.host_profile.max_force_n  # the simulated gripper's, not the profile's
         print(f"agpt-emulate: {config.object_name} ({rig.object_width_mm:g} mm) on the simulator")
         protocol = "EG2-4B1 framed" if isinstance(p, FramedGripperProfile) else "EG2 Modbus RTU"
         print(f"  gripper port: {rig.gripper_port}   ({protocol}, profile {p.name}, ", end="")
         print(f"slave {config.slave_id}, {p.baudrate} 8N1)")
+        print(
+            f"  force scale: {force_n:g} N at force 1000 (the simulated gripper; the profile's "
+            f"{p.max_force_n:g} N is a placeholder), stroke {rig.host_profile.stroke_mm:g} mm"
+        )
+        if aport:
+            print(f"  arm port: {rig.arm_port}   (arm link: the controller moves the arm)")
+        else:
+            print("  arm: the rig's arm program lifts once both pads squeeze 1 N, steady")
         print(f"  tactile port: {rig.tactile_port}   (tactile board, 921600 8N1, 160 Hz)")
         for link in links:
             print(f"  link: {link} -> {os.readlink(link)}")
         print("run the controller in another terminal:")
         print(
             f"  agpt-controller --backend hw --gripper-port {gport} --tactile-port {tport} "
-            f"--profile {p.name} --slave-id {config.slave_id} "
+            f"--profile {p.name} --max-force-n {force_n:g} --slave-id {config.slave_id} "
             f"--object-width-mm {rig.object_width_mm:g}{arm_opt}"
         )
         print("Ctrl-C to stop.", flush=True)
@@ -229,15 +238,16 @@ def _main(args: argparse.Namespace) -> int:
         for signum, handler in previous:
             signal.signal(signum, handler)
     s = rig.slave.stats
+    proto = rig.protocol_name
     injected = [
         f"{where} {kind} {n}"
-        for where, inj in (("modbus", rig.gripper_faults), ("tactile", rig.tactile_faults))
+        for where, inj in ((proto, rig.gripper_faults), ("tactile", rig.tactile_faults))
         for kind, n in inj.counts.items()
         if n
     ]
     print(
         f"agpt-emulate: stopped after {rig.frames} frames ({rig.frames_skipped} skipped, worst lag "
-        f"{rig.max_lag_s * 1e3:.1f} ms); modbus {s.requests} requests, {s.crc_errors} bad-CRC "
+        f"{rig.max_lag_s * 1e3:.1f} ms); {proto} {s.requests} requests, {s.crc_errors} bad-CRC "
         f"requests; {rig.board.stats.frames_sent} tactile frames; faults injected: "
         + (", ".join(injected) or "none")
         + (

@@ -133,9 +133,11 @@ class RunLogWriter:
         self._thread = threading.Thread(target=self._loop, name="agpt-runlog", daemon=True)
         self._lock = threading.Lock()
         self._closed = False
-        # What a tick read that the tick log does not see: the gripper state's age, and the
-        # tick the place was first asked for. Set right after the tick's row (see write_pending).
+        # What a tick read that the tick log does not see: the gripper state's age, the load
+        # cue (the summary's "no_load" reads it), and the tick the place was first asked for.
+        # Set right after the tick's row (see write_pending).
         self._age = ctrl.log.f64["replay.gripper_age_s"]
+        self._shift = ctrl.log.f64["load.shift_mm"]
         ctrl.on_tick.append(self._after_tick)
 
     def _after_tick(self, ctrl: Controller) -> None:
@@ -144,6 +146,7 @@ class RunLogWriter:
         if k < 0:
             return
         self._age[k] = ctrl.backend.gripper.state_age_s()
+        self._shift[k] = ctrl.fsm.inputs.load_shift_mm
         m = self.recorder.meta["controller"]
         if m["release_tick"] is None and ctrl.fsm.inputs.release_requested:
             m["release_tick"] = int(ctrl.log.i64["frame_index"][k])

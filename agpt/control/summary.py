@@ -10,10 +10,11 @@ import numpy as np
 
 from agpt.control.fsm import TransitionRecord
 from agpt.control.runlog import TIMING_STAGES, TickLog
-from agpt.control.states import State
+from agpt.control.states import STATE_CODES, State
 from agpt.data.schema import is_slip_out_crush
 
 _HOLDING = frozenset({State.LIFT, State.HOLD, State.ADAPT})
+_CARRIED = (State.HOLD, State.ADAPT)
 
 
 @dataclass
@@ -25,7 +26,7 @@ class StageTiming:
 
 @dataclass
 class EpisodeSummary:
-    outcome: str  # placed | dropped | crushed | fault | holding | not_grasped
+    outcome: str  # placed | dropped | crushed | fault | holding | no_load | not_grasped
     duration_s: float
     ticks: int
     transitions: list[TransitionRecord]
@@ -97,6 +98,28 @@ def first_flag_t_s(log: TickLog, column: str) -> float | None:
     return None if k is None else float(log.f64["timestamp"][k])
 
 
+#: The carried-load cue (the pads' centroid shift down the rows, LoadCue) this far or more
+#: while held counts as the object's weight having come on (the lifted wine bottle and tea can
+#: shift 0.06-0.09 mm, a light object held on the table 0.00-0.03 mm).
+LOAD_SEEN_SHIFT_MM = 0.05
+
+
+def load_seen(log: TickLog) -> tuple[bool | None, float]:
+    """Did the held object's weight come on? None: not a question here (the arm was moved,
+    so the lift is known; or the load cue was not logged); else whether the load shift reached
+    :data:`LOAD_SEEN_SHIFT_MM` while held, and its largest value (mm)."""
+    n = log.n
+    if n == 0 or bool(log.i64["arm.moving"][:n].any()):
+        return None, 0.0
+    shift = log.f64["load.shift_mm"][:n]
+    held = np.isin(log.i64["fsm.state"][:n], [STATE_CODES[s] for s in _CARRIED])
+    values = shift[held & np.isfinite(shift)]
+    if values.size == 0:
+        return None, 0.0
+    top = float(values.max())
+    return top >= LOAD_SEEN_SHIFT_MM, top
+
+
 def summarize(
     log: TickLog,
     history: list[TransitionRecord],
@@ -141,6 +164,11 @@ def summarize(
         outcome = "holding"
     else:
         outcome = "not_grasped"
+    seen, top_shift_mm = load_seen(log)
+    if outcome in ("holding", "placed") and seen is False:
+        # Nothing moved the arm (no arm link), and the pads never felt the weight: the lab's
+        # arm program may never have lifted the object. Not "holding".
+        outcome = "no_load"
     timing: dict[str, StageTiming] = {}
     for stage in (*TIMING_STAGES, "compute"):
         v = log.f64[f"timing.{stage}_us"][: log.n]
@@ -167,6 +195,12 @@ def summarize(
             "beyond the drop distance) but no tactile guard saw it (the pads still touch "
             f"it; the state machine ended in {state.value}): on hardware this "
             "would have been reported as held"
+        )
+    if seen is False:
+        warnings.append(
+            "no arm link and the pads never felt the object's weight come on (load shift at "
+            f"most {top_shift_mm:.3f} mm, below {LOAD_SEEN_SHIFT_MM:g} mm): the object was "
+            "not lifted, or is too light for the pads to show its weight"
         )
     if placeholder_models:
         warnings.append("ran on PLACEHOLDER (untrained) models: behaviour is not meaningful")

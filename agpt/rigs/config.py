@@ -97,10 +97,22 @@ class RigStatus:
     force_n: float
     pad_force_n: tuple[float, float]
     water_g: float
-    held: bool
-    dropped: bool
+    held: bool  # simulator truth: grasped, both pads in contact
+    dropped: bool  # simulator truth, latched: the object slid out or fell after a lift
+    on_table: bool
     lift_mm: float
     frames_skipped: int
-    modbus_requests: int
+    protocol: str  # what the gripper port speaks: "modbus" or "framed"
+    gripper_requests: int  # requests the emulated gripper answered (either protocol)
     setpoint_writes: int
     tactile_frames: int
+
+    @property
+    def object_state(self) -> str:
+        """One word for the object: ``free`` (not grasped), ``gripped`` (grasped, on the
+        table), ``carried`` (grasped, off the table) or ``DROPPED`` (latched)."""
+        if self.dropped:
+            return "DROPPED"
+        if not self.held:
+            return "free"
+        return "gripped" if self.on_table else "carried"

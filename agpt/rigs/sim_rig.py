@@ -61,6 +61,7 @@ from agpt.hardware.emulated.faults import FaultConfig, FaultInjector
 from agpt.hardware.emulated.modbus_slave import EG2ModbusSlave
 from agpt.hardware.emulated.tactile_board import TactileBoardEmulator
 from agpt.hardware.profiles import DeviceProfile, FramedGripperProfile, ModbusGripperProfile
+from agpt.profiles import EG2_SIM
 from agpt.rigs.arm_program import ArmProgram
 from agpt.rigs.config import PHASES, DeviceCall, RigConfig, RigEvent, RigStatus
 from agpt.rigs.devices import CatchUpArm, LockedGripper
@@ -75,13 +76,23 @@ __all__ = ["PHASES", "DeviceCall", "RigConfig", "RigEvent", "RigStatus", "SimRig
 def make_world(config: RigConfig) -> SimWorld:
     """The rig's world: the object on the table, the gripper open at the grasp pose."""
     from agpt.sim.catalog import find_object
+    from agpt.sim.gripper import GripperConfig
     from agpt.sim.world import SimWorld, TactileConfig
 
     obj = find_object(config.objects, config.object_name)
     approach_mm = config.approach_mm if config.arm == "link" else 0.0
     # The pty and the host's reader thread are the tactile link: no modelled wire on top.
     tactile = TactileConfig(rate_hz=config.rate_hz, transport_latency_s=0.0)
-    return SimWorld(obj, seed=config.seed, approach_mm=approach_mm, tactile=tactile)
+    # The simulated fingers have the served profile's stroke (its opening units mean the same
+    # millimetres); the force scale stays the simulator's, announced as host_profile.
+    sim_gripper = replace(EG2_SIM, stroke_mm=config.profile.stroke_mm)
+    return SimWorld(
+        obj,
+        seed=config.seed,
+        approach_mm=approach_mm,
+        tactile=tactile,
+        gripper=GripperConfig(profile=sim_gripper),
+    )
 
 
 class SimRig:
@@ -115,7 +126,8 @@ class SimRig:
         self.max_lag_s = 0.0  # worst lateness of a frame behind its wall-clock time
         #: The lab's arm program, played on the world (phase, lift time, heaviest mass held).
         self.program = ArmProgram(self.world, cfg, self._event)
-        self._z0 = float(self.world.arm.read_pose().position_m[2])
+        # Heights are above the grasp pose (with an arm link the world starts above it).
+        self._z0 = float(self.world.grasp_pose().position_m[2])
         self.world.connect()
         self.gripper = LockedGripper(self.world.gripper, self.lock, self.catch_up, self._log_call)
         #: The physics' clock: sim time = time.monotonic() - _t0 - _skipped_s (from start()).
@@ -183,10 +195,17 @@ class SimRig:
         return float(self.world.object.width_mm)
 
     @property
+    def protocol_name(self) -> str:
+        """What the gripper port speaks: ``"modbus"`` (EG2 Modbus RTU) or ``"framed"`` (the
+        EG2-4B1's own framed protocol)."""
+        return "framed" if isinstance(self.config.profile, FramedGripperProfile) else "modbus"
+
+    @property
     def host_profile(self) -> DeviceProfile:
-        """The register profile with the simulated gripper's force scale and stroke: what a host
+        """The served profile with the simulated gripper's force scale and stroke: what a host
         must use to read ``force_n`` in true newtons (the sim's force = 1000 is 20 N, the
-        shipped ``eg2-4c2`` profile says 40 N; device units on the wire are the same)."""
+        shipped profiles' 40 N is a placeholder; device units on the wire are the same).
+        ``agpt-emulate`` prints it as ``--max-force-n`` in the controller command."""
         g = self.world.gripper
         return replace(self.config.profile, max_force_n=g.max_force_n, stroke_mm=g.stroke_mm)
 
@@ -343,9 +362,11 @@ class SimRig:
             water_g=truth.water_g,
             held=truth.grasped,
             dropped=truth.dropped,
+            on_table=truth.on_table,
             lift_mm=(z - self._z0) * 1000.0,
             frames_skipped=self.frames_skipped,
-            modbus_requests=self.slave.stats.requests,
+            protocol=self.protocol_name,
+            gripper_requests=self.slave.stats.requests,
             setpoint_writes=len(self.setpoint_writes()),
             tactile_frames=self.board.stats.frames_sent,
         )
