@@ -211,7 +211,7 @@ def episode_figure(
     n = len(stamps)
     t0 = float(stamps[0]) if n else 0.0
     t = stamps - t0  # the run's own clock: a hardware run logs host monotonic time
-    t_end = float(t[-1]) if n else 1.0
+    t_end = float(t[-1]) if n > 1 else 1.0  # one tick has no span: a second of axis
     states = np.asarray(cols["fsm.state"])
     segments = _segments(states)
     has_sim = "sim.mass_g" in cols and n > 0 and bool(np.isfinite(cols["sim.mass_g"]).any())

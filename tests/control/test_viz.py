@@ -187,3 +187,16 @@ def test_the_png_is_written(tmp_path: Path) -> None:
     path = plot_columns(_columns(t0_s=0.0, sim=True), _summary(), tmp_path / "run.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert 20_000 < path.stat().st_size < 400_000
+
+
+@pytest.mark.parametrize("ticks", [0, 1])
+def test_a_run_of_no_or_one_tick_still_plots(tmp_path: Path, ticks: int) -> None:
+    """A run that ended at once (a fault on the first tick) still gets its PNG, without
+    matplotlib's warnings about an empty axis."""
+    import warnings
+
+    cols = {k: v[:ticks] for k, v in _columns(t0_s=100.0).items()}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        path = plot_columns(cols, _summary(0), tmp_path / "short.png")
+    assert path.stat().st_size > 10_000
