@@ -226,3 +226,32 @@ def test_docs_hardware_commands_do_what_they_say(pair: tuple[str, str], tmp_path
     assert "lift -> hold" in proc.stdout, report
     assert re.search(r"lift +[1-9][0-9.]* mm .* carried", said), report
     assert heaviest_held_g(said) >= object_mass_g("wine_bottle"), report
+
+
+def test_a_hardware_path_run_replays_with_identical_commands(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The printed command's run (the gripper behind its I/O thread, the tactile reader, the
+    arm link; placed at 4 s) replays from its log alone: the states age, the frames' receive
+    times and the backend's clock are in it, the gripper's force scale in meta.json."""
+    pytest.importorskip("mujoco")
+    from agpt.cli import replay
+
+    emu = Emulator(["--links", str(tmp_path / "L"), "--object", "wine_bottle"], tmp_path)
+    try:
+        proc, report = run_controller(emu.command + " --release-at 4", tmp_path, duration_s=8.0)
+    finally:
+        said = emu.stop()
+    report += f"\nemulator:\n{said}"
+    assert proc.returncode == 0, report
+    assert "outcome: placed" in proc.stdout, report
+    (log,) = [p for p in (tmp_path / "runs").glob("hw_*") if p.is_dir()]
+    meta = json.loads((log / "meta.json").read_text())
+    rec = meta["controller"]
+    assert rec["gripper"] == {"profile": "eg2-4c2", "max_force_n": 20.0, "stroke_mm": 70.0}
+    assert rec["object_width_mm"] == 48.0 and rec["release_tick"] is not None
+    assert meta["episodes"][0]["frames"] == meta["counts"]["frames"] > 300
+    capsys.readouterr()
+    assert replay.main([str(log)]) == 0, capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "commands differ from the recorded run: 0" in out and "outcome: placed" in out, out
