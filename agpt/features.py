@@ -90,6 +90,7 @@ class FeaturePipeline:
         self._first = True
         # The skin's change (layouts that carry it): scratch buffers and the running window.
         self._skin = layout.skin_change
+        self._grip = layout.grip  # the policy also reads the force reading and the skin change
         self._sk_num = np.zeros(n)
         self._sk_den = np.zeros(n)
         self._sk_hist = np.zeros(SKIN_WINDOW)
@@ -108,11 +109,14 @@ class FeaturePipeline:
         change starts its window again)."""
         self._first = True
 
-    def update(self, counts: npt.NDArray[np.integer], opening: float, pose: F64) -> None:
+    def update(
+        self, counts: npt.NDArray[np.integer], opening: float, pose: F64, force_n: float = 0.0
+    ) -> None:
         """Real-time. Compute every feature vector for this tick into the output buffers.
 
         ``counts``: the pad's raw taxel counts (32 on ours); ``opening``: measured theta in
-        device units; ``pose``: P as (x, y, z, qw, qx, qy, qz).
+        device units; ``pose``: P as (x, y, z, qw, qx, qy, qz); ``force_n``: the gripper's
+        force reading (read by a layout with the grip inputs only).
         """
         s = self._s
         self.calibration.apply(counts, out=s)  # (counts - offset) * gain, clipped at 0
@@ -138,15 +142,19 @@ class FeaturePipeline:
         self.policy_x[2 * n + 1] = dtheta
         np.copyto(self._grasp_s, s)
         self.grasp_x[n] = theta
-        if self._skin:
+        if self._skin or self._grip:
             stat = skin_change_stat(
                 s, self._ds, SKIN_VAR0, SKIN_REL_NOISE, self._sk_num, self._sk_den
             )
             v = math.log1p(stat)
-            self._sk_hist[self._sk_i] = v
-            self._sk_i = (self._sk_i + 1) % SKIN_WINDOW
-            self.stability_x[n + 1 + N_POSE] = v
-            self.stability_x[n + 2 + N_POSE] = float(self._sk_hist.max())
+            if self._skin:
+                self._sk_hist[self._sk_i] = v
+                self._sk_i = (self._sk_i + 1) % SKIN_WINDOW
+                self.stability_x[n + 1 + N_POSE] = v
+                self.stability_x[n + 2 + N_POSE] = float(self._sk_hist.max())
+            if self._grip:
+                self.policy_x[2 * n + 2] = force_n
+                self.policy_x[2 * n + 3] = v
 
     @property
     def taxels(self) -> F64:
@@ -164,10 +172,12 @@ def features_from_log(
     pose: npt.ArrayLike,
     calibration: Calibration | None = None,
     layout: Layout = LAYOUT,
+    force_n: npt.ArrayLike | None = None,
 ) -> tuple[F64, F32, F32]:
     """Offline: one episode's (stability X [n, 40], adaptation x [n, 66], grasp input [n, 33])
     on our pads; in general [n, t + 8], [n, 2t + 2], [n, t + 1] for t taxels of ``layout``
-    (X [n, t + 10] with the skin's change).
+    (X [n, t + 10] with the skin's change; x [n, 2t + 4] with the grip inputs, which read
+    ``force_n`` [n], the gripper's force reading).
 
     ``counts`` [n, t], ``opening`` [n], ``pose`` [n, 7]; rows in tick order, one episode (the
     deltas start from zero at row 0, as :meth:`FeaturePipeline.update` after ``reset``)."""
@@ -188,12 +198,20 @@ def features_from_log(
     dtheta = np.zeros(n)
     dtheta[1:] = theta[1:] - theta[:-1]
     stab = np.hstack([s, theta[:, None], p])
+    v = np.log1p(np.mean(ds**2 / (SKIN_VAR0 + (SKIN_REL_NOISE * s) ** 2), axis=1))
     if layout.skin_change:
-        v = np.log1p(np.mean(ds**2 / (SKIN_VAR0 + (SKIN_REL_NOISE * s) ** 2), axis=1))
         vmax = v.copy()
         for lag in range(1, SKIN_WINDOW):  # the running maximum, within the episode
             np.maximum(vmax[lag:], v[:-lag], out=vmax[lag:])
         stab = np.hstack([stab, v[:, None], vmax[:, None]])
-    pol = np.hstack([ds, s, theta[:, None], dtheta[:, None]]).astype(np.float32)
+    pol = np.hstack([ds, s, theta[:, None], dtheta[:, None]])
+    if layout.grip:
+        if force_n is None:
+            raise ValueError("a layout with the grip inputs needs the force reading (force_n)")
+        f = np.asarray(force_n, dtype=np.float64)
+        if f.shape != (n,):
+            raise ValueError(f"expected force_n [n] = [{n}], got {f.shape}")
+        pol = np.hstack([pol, f[:, None], v[:, None]])
+    pol32: F32 = pol.astype(np.float32)
     grasp = np.hstack([s, theta[:, None]]).astype(np.float32)
-    return stab, pol, grasp
+    return stab, pol32, grasp

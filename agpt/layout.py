@@ -26,6 +26,11 @@ SKIN_WINDOW = 4  # ticks of the running maximum: the state machine's debounce, u
 SKIN_CHANGE: tuple[str, ...] = ("skin_change", f"skin_change_max{SKIN_WINDOW}")
 INITIAL_GRASP_OUTPUTS: tuple[str, ...] = ("opening",)
 ADAPTATION_OUTPUTS: tuple[str, ...] = ("dtheta",)
+#: The learned grip (docs/controller.md, "Learned grip"): the adaptation step also reads the
+#: gripper's force reading (N) and the skin's change (agpt.features: ``skin_change``), and the
+#: policy outputs the grip-force set-point (N).
+GRIP_INPUTS: tuple[str, ...] = ("force_n", "skin_change")
+GRIP_OUTPUTS: tuple[str, ...] = ("grip_force_n",)
 
 
 @dataclass(frozen=True, slots=True)
@@ -40,8 +45,9 @@ class Layout:
     adaptation_features: tuple[str, ...]
 
     @classmethod
-    def of(cls, pad: PadProfile, *, skin_change: bool = False) -> Layout:
-        """The layout of ``pad``; ``skin_change``: the stability vector ends with SKIN_CHANGE."""
+    def of(cls, pad: PadProfile, *, skin_change: bool = False, grip: bool = False) -> Layout:
+        """The layout of ``pad``; ``skin_change``: the stability vector ends with SKIN_CHANGE;
+        ``grip``: the adaptation step ends with GRIP_INPUTS (the learned grip's policy)."""
         per_pad = pad.taxels_per_pad
         width = len(str(per_pad - 1))
         # Two digits at least: the 4 x 4 pad's names (S0_00 .. S1_15) are in the shipped models.
@@ -54,7 +60,7 @@ class Layout:
             delta_taxels=ds,
             stability_features=(*s, "theta", *POSE, *(SKIN_CHANGE if skin_change else ())),
             initial_grasp_features=(*s, "theta"),
-            adaptation_features=(*ds, *s, "theta", "dtheta"),
+            adaptation_features=(*ds, *s, "theta", "dtheta", *(GRIP_INPUTS if grip else ())),
         )
 
     @property
@@ -65,6 +71,11 @@ class Layout:
     def skin_change(self) -> bool:
         """The stability vector carries the skin's change (SKIN_CHANGE) after P."""
         return self.stability_features[-len(SKIN_CHANGE) :] == SKIN_CHANGE
+
+    @property
+    def grip(self) -> bool:
+        """The adaptation step carries GRIP_INPUTS after dtheta (the learned grip's policy)."""
+        return self.adaptation_features[-len(GRIP_INPUTS) :] == GRIP_INPUTS
 
 
 #: Our pad's layout: what the shipped models read.
@@ -79,6 +90,22 @@ ADAPTATION_FEATURES = LAYOUT.adaptation_features
 
 #: The same pad with the skin's change in the stability vector (42 features on ours).
 LAYOUT_SKIN = Layout.of(PAD_4X4, skin_change=True)
+
+
+def engine_layout(stability_dim: int, policy_dim: int, pad: PadProfile = PAD_4X4) -> Layout:
+    """The layout the three models of an engine read: the stability vector of
+    :func:`stability_layout`, and the adaptation step of ``policy_dim`` inputs (the paper's
+    2n + 2, or with GRIP_INPUTS). ValueError for any other width."""
+    base = stability_layout(stability_dim, pad)
+    for grip in (False, True):
+        layout = Layout.of(pad, skin_change=base.skin_change, grip=grip)
+        if len(layout.adaptation_features) == policy_dim:
+            return layout
+    plain = len(base.adaptation_features)
+    raise ValueError(
+        f"an adaptation policy of {policy_dim} inputs fits no layout of this pad (expected "
+        f"{plain}, or {plain + len(GRIP_INPUTS)} with {', '.join(GRIP_INPUTS)})"
+    )
 
 
 def stability_layout(stability_dim: int, pad: PadProfile = PAD_4X4) -> Layout:

@@ -37,7 +37,8 @@ bad += [n for n in names if {"tests", "build", "__pycache__"} & set(n.split("/")
 bad += [n for n in names if n.endswith((".parquet", ".o", ".a", ".cmake", "CMakeCache.txt"))]
 assert not bad, f"unexpected files in the wheel: {bad[:10]}"
 for need in ("agpt/models/stability.safetensors", "agpt/models/initial_grasp.safetensors",
-             "agpt/models/adaptation.safetensors", "agpt/models/paper/stability.safetensors",
+             "agpt/models/adaptation.safetensors", "agpt/models/learned_grip.safetensors",
+             "agpt/models/paper/stability.safetensors",
              "agpt/models/paper/adaptation.safetensors",
              "agpt/models/paper/initial_grasp.safetensors", "agpt/eval/slip_servo_tuned.json",
              "agpt/sim/objects/test_objects.toml"):

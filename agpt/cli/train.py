@@ -48,6 +48,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from agpt.learning.table import main as table_main
 
         return table_main(args_in[1:])
+    if args_in[:1] == ["dagger"]:  # the learned grip by DAgger on the simulator
+        from agpt.eval.dagger import main as dagger_main
+
+        return dagger_main(args_in[1:])
     args = _parser().parse_args(argv)
     try:
         cfg = load_train_config(args.config, args.set)

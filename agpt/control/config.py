@@ -17,7 +17,7 @@ from agpt.profiles import EG2_SIM, PAD_4X4
 from agpt.suggest import did_you_mean
 
 FaultAction = Literal["hold", "open"]
-GripMode = Literal["force", "opening"]
+GripMode = Literal["force", "opening", "policy"]
 
 
 class ConfigError(ValueError):
@@ -77,7 +77,12 @@ class ControllerConfig:
     )
     # Grip on the force channel (agpt.control.grip, docs/controller.md "Grip"). "opening": the
     # paper's law, theta' = theta + dtheta in HOLD and ADAPT with the force limit at force_cap.
-    grip_mode: GripMode = _f("force", doc="force: grip-force law in HOLD/ADAPT; opening: paper")  # noqa: RUF009
+    # "policy": the learned grip, the adaptation policy's grip-force set-point from the lift to
+    # the release inside the safety shell (agpt.control.shell).
+    grip_mode: GripMode = _f(  # noqa: RUF009
+        "force", doc="force: grip-force law in HOLD/ADAPT; opening: paper; policy: learned grip"
+    )
+    policy_rise_n_s: float = _f(40.0, 0.01, 1000.0, "policy: the set-point rises this fast")
     grip_min_n: float = _f(0.2, 0.0, 100.0, "the hold never presses less than this")
     grip_max_n: float = _f(EG2_SIM.max_force_n, 0.0, 1000.0, "... nor more than this")
     load_shift_min_mm: float = _f(0.1, 1e-4, 10.0, "load shift below this is noise (ratio)")
@@ -236,8 +241,8 @@ def parse_config(raw: dict[str, Any], source: str = "<dict>") -> ControllerConfi
             value = float(value)
         elif key == "on_fault" and value not in ("hold", "open"):
             raise ConfigError(f"{where}: expected 'hold' or 'open', got {value!r}")
-        elif key == "grip_mode" and value not in ("force", "opening"):
-            raise ConfigError(f"{where}: expected 'force' or 'opening', got {value!r}")
+        elif key == "grip_mode" and value not in ("force", "opening", "policy"):
+            raise ConfigError(f"{where}: expected 'force', 'opening' or 'policy', got {value!r}")
         if lo is not None and hi is not None and not lo <= value <= hi:
             raise ConfigError(f"{where}: {value} outside the allowed range {lo}..{hi}")
         values[key] = value

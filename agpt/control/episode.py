@@ -21,26 +21,32 @@ from agpt.core import (
     load_initial_grasp,
     load_stability,
 )
-from agpt.layout import ADAPTATION_FEATURES, INITIAL_GRASP_FEATURES, stability_layout
+from agpt.layout import INITIAL_GRASP_FEATURES, engine_layout
 
 if TYPE_CHECKING:
     from agpt.sim.disturbances import Disturbance
     from agpt.sim.world import SimWorld
 
 
-def load_engine(models_dir: Path = MODELS_DIR) -> TickEngine:
+#: The learned grip's policy (agpt-train dagger), beside the shipped adaptation policy.
+LEARNED_GRIP_FILE = "learned_grip.safetensors"
+
+
+def load_engine(models_dir: Path = MODELS_DIR, policy_file: str = "") -> TickEngine:
     """The three shipped models behind one TickEngine; refuses files whose inputs do not match
-    the controller's feature layout (a model trained for another sensor or layout)."""
+    the controller's feature layout (a model trained for another sensor or layout).
+    ``policy_file``: another adaptation policy in ``models_dir`` (e.g. LEARNED_GRIP_FILE)."""
     stability = load_stability(models_dir / "stability.safetensors")
-    policy = load_adaptation(models_dir / "adaptation.safetensors")
+    policy = load_adaptation(models_dir / (policy_file or "adaptation.safetensors"))
     grasp = load_initial_grasp(models_dir / "initial_grasp.safetensors")
     try:
-        stability_features = stability_layout(stability.dim).stability_features
+        layout = engine_layout(stability.dim, policy.d_in)
     except ValueError as exc:
-        raise ModelError(f"{stability.path}: {exc}") from None
+        bad = stability.path if "stability" in str(exc) else policy.path
+        raise ModelError(f"{bad}: {exc}") from None
     for model, expected in (
-        (stability, stability_features),
-        (policy, ADAPTATION_FEATURES),
+        (stability, layout.stability_features),
+        (policy, layout.adaptation_features),
         (grasp, INITIAL_GRASP_FEATURES),
     ):
         got = model.features

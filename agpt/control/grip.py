@@ -386,6 +386,18 @@ class GripLaw:
             self.force_n = max(want, self.force_n - down)
         return self.force_n
 
+    def observe_wall(self, opening: float, force_n: float, setpoint_n: float) -> None:
+        """Real-time. Only the limit-load fit: watch the wall's force-squeeze curve at the
+        measured ``opening`` and ``force_n`` while another decides the set-point
+        (``setpoint_n``, N): the learned grip's crush cap (agpt.control.shell.GripShell)."""
+        self.force_n = setpoint_n
+        self._watch_knee(opening, force_n)
+
+    @property
+    def proven_n(self) -> float:
+        """The highest force the wall has carried at the set-point's asking."""
+        return self._proven_n
+
     def force_units(self) -> int:
         """Real-time. The set-point in device units (rounded up: the firmer side)."""
         return self.force_units_at(self.force_n)

@@ -33,6 +33,7 @@ from agpt.control.grip_drive import ForceDrive
 from agpt.control.load import LoadCue
 from agpt.control.runlog import TIMING_STAGES, TickLog
 from agpt.control.safety import CLAMP_FLOOR, CLAMP_FORCE, Command, SafetyLayer, tactile_watchdog
+from agpt.control.shell import GripShell
 from agpt.control.slip import SkinSlip
 from agpt.control.states import STATE_CODES, State
 from agpt.control.summary import EpisodeSummary, summarize
@@ -48,7 +49,7 @@ from agpt.hardware.base import (
 )
 from agpt.hardware.errors import HardwareError
 from agpt.hardware.tactile import Calibration
-from agpt.layout import stability_layout
+from agpt.layout import GRIP_OUTPUTS, engine_layout
 from agpt.profiles import EG2_SIM
 
 _MOVING = frozenset({GripperStatus.CLOSING, GripperStatus.OPENING})
@@ -74,9 +75,12 @@ class Controller:
         self.backend = backend
         self.engine = engine
         self.cfg = cfg or ControllerConfig()
-        # The stability model decides the stability vector: the paper's X, or X with the skin's
-        # change (load_engine has checked its feature names against that layout).
-        self.features = FeaturePipeline(layout=stability_layout(engine.stability.dim))
+        # The models decide the layout: the stability vector (the paper's X, or X with the
+        # skin's change) and the policy's step (the paper's, or with the grip inputs);
+        # load_engine has checked their feature names against it.
+        self.features = FeaturePipeline(
+            layout=engine_layout(engine.stability.dim, engine.policy.d_in)
+        )
         self.fsm = GraspMachine(self.cfg)
         self.safety = SafetyLayer(self.cfg)
         self.out = np.zeros(TickEngine.OUT_SIZE)
@@ -88,7 +92,16 @@ class Controller:
         max_force_n = getattr(gripper, "max_force_n", EG2_SIM.max_force_n)
         self.grip = GripLaw(self.cfg, float(max_force_n), float(gripper.stroke_mm))
         # Without adaptation the hold keeps the initial grasp's opening (the paper's "without").
-        self._force_mode = self.cfg.grip_mode == "force" and self.cfg.adapt
+        self._force_mode = self.cfg.grip_mode in ("force", "policy") and self.cfg.adapt
+        # The learned grip: the policy's grip-force set-point inside the safety shell.
+        self._policy_grip = self.cfg.grip_mode == "policy" and self.cfg.adapt
+        self.shell = GripShell(self.cfg, float(max_force_n), float(gripper.stroke_mm))
+        if self._policy_grip and (engine.policy.outputs or []) != list(GRIP_OUTPUTS):
+            raise ModelError(
+                f"{engine.policy.path}: grip_mode='policy' needs a policy that predicts "
+                f"{GRIP_OUTPUTS[0]} (agpt-train dagger); this one predicts "
+                f"{engine.policy.outputs or ['dtheta']}"
+            )
         self.slip = SkinSlip(self.cfg, N_TAXELS)  # the skin's slip statistic (force mode)
         # A policy trained on the expert's grip decisions (label.dforce_n) steers the level in
         # ADAPT; one trained on the paper's dtheta only drives the "opening" law.
@@ -200,7 +213,9 @@ class Controller:
             if not self.calibrated and fsm.state is State.IDLE:
                 self._calibrate(frame.counts)
             opening = self._opening_now(float(gs.opening), be.gripper.state_age_s())
-            self.features.update(frame.counts, opening, pose.as_vector(self._pose))
+            self.features.update(
+                frame.counts, opening, pose.as_vector(self._pose), float(gs.force_n)
+            )
             fsm.measured_opening = opening
             self._grip_force_n = float(gs.force_n)
         t2 = clock()
@@ -224,7 +239,9 @@ class Controller:
         margin = self.stability_margin()
         np.abs(self.features.delta_taxels, out=self._abs_ds)
         max_ds = float(self._abs_ds.max())
-        if self._force_mode and holding:
+        if self._policy_grip and holding:
+            margin += cfg.margin_deadband  # the estimator calls firm grasps slightly unstable
+        elif self._force_mode and holding:
             margin = self.drive.margin(
                 margin, self.features.taxels, self.features.delta_taxels, i.load_shift_mm
             )
@@ -246,7 +263,9 @@ class Controller:
         if fsm.state is State.HOLD and not self._held_once:
             self._held_once = True
             be.on_hold()
-        if self._force_mode:
+        if self._policy_grip:
+            self._update_shell(before, float(out[2]))
+        elif self._force_mode:
             self.drive.update(fsm, before, margin, self._grip_force_n, self.tick_index, out)
         t4 = clock()
 
@@ -262,7 +281,7 @@ class Controller:
         ):
             # Final approach: touch the object slowly (see ControllerConfig.contact_speed).
             sp.speed = cfg.contact_speed
-        elif self._force_mode and self.grip.active and (st in _CARRYING or st is State.LIFT):
+        elif self._force_mode and self._grip_active() and (st in _CARRYING or st is State.LIFT):
             # Press with the grip law's force: the opening target sits a little inside the
             # measured one so that the position servo saturates at the force limit. It moves
             # only once the fingers have moved press_hysteresis_units from where it was set:
@@ -274,7 +293,7 @@ class Controller:
             if self._press_from < 0.0 or abs(read - self._press_from) >= cfg.press_hysteresis_units:
                 self._press_from = read
             sp.opening = max(fsm.opening_floor, self._press_from - cfg.press_lead_units)
-            sp.force = self.grip.force_units()
+            sp.force = self.shell.force_units() if self._policy_grip else self.grip.force_units()
             pressing = True
         elif st is State.ADAPT and sp.adapting:
             # The paper's theta' = theta + dtheta: the policy gives the command's offset from the
@@ -322,6 +341,28 @@ class Controller:
             cb(self)
         self.tick_index += 1
         be.advance(cfg.period_s)
+
+    def _grip_active(self) -> bool:
+        """Real-time. The force channel's grip has started (the lift): the law's or the shell's."""
+        return self.shell.active if self._policy_grip else self.grip.active
+
+    def _update_shell(self, before: State, policy_n: float) -> None:
+        """Real-time. The learned grip: reset at the approach, the crush fit from the initial
+        grasp's squeeze, the shell from the lift on with the policy's ask ``policy_n`` (N)."""
+        fsm, shell = self.fsm, self.shell
+        st = fsm.state
+        if st is State.APPROACH and before is not State.APPROACH:
+            shell.reset()
+        elif st is State.INITIAL_GRASP:
+            sp_n = fsm.setpoint.force * shell.max_force_n / UNITS_MAX
+            shell.watch(fsm.measured_opening, self._grip_force_n, sp_n)
+            if shell.crush.knee_found:  # the knee caps the initial grasp's force limit
+                cap = shell.crush.force_units_at(shell.cap_n)
+                fsm.setpoint.force = min(fsm.setpoint.force, cap)
+        elif st is State.LIFT or st in _CARRYING:
+            if not shell.active:
+                shell.start(self._grip_force_n)
+            shell.update(policy_n, fsm.measured_opening, self._grip_force_n)
 
     def _opening_now(self, read: float, age_s: float) -> float:
         """Real-time. The opening at this tick from a state ``age_s`` old: while the fingers

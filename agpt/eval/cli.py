@@ -43,6 +43,7 @@ from agpt.eval.tune import TUNED_FILE, load_tuned, save_tuned, tune, tune_size
 from agpt.executors import Executor, ExecutorError, add_executor_args, make_executor
 from agpt.progress import JobProgress
 from agpt.sim.catalog import ObjectSpec, resolve_objects
+from agpt.sim.sensors import VARIANTS as SENSOR_VARIANTS
 
 #: Under the working directory, never inside the installed package.
 DEFAULT_OUT = Path("report")
@@ -75,20 +76,36 @@ def load_catalog(source: str, only: Sequence[str] | None = None) -> dict[str, Ob
     return objects
 
 
-def model_info(models_dir: Path) -> dict[str, dict[str, Any]]:
-    """Which model files the run used: hash, placeholder flag, training data hash."""
+def model_info(
+    models_dir: Path, controllers: Sequence[str] = ("he_agpt",)
+) -> dict[str, dict[str, Any]]:
+    """Which model files the run used: hash, placeholder flag, training data hash. The policy
+    files are the ones ``controllers`` load from ``models_dir`` (the adaptation policy, the
+    learned grip's)."""
     from agpt.control.episode import load_engine
     from agpt.core import ModelError, read_metadata
 
-    try:
-        load_engine(models_dir)  # refuse broken or mismatched files before any worker starts
-    except (ModelError, OSError, ValueError) as exc:
-        raise EvalError(f"cannot load the models in {models_dir}: {exc}") from exc
+    policies = sorted(
+        {
+            BY_NAME[c].policy_file
+            for c in controllers
+            if BY_NAME[c].kind == "controller" and not BY_NAME[c].models_subdir
+        }
+    )
+    for policy_file in policies or [""]:
+        try:
+            # Refuse broken or mismatched files before any worker starts.
+            load_engine(models_dir, policy_file)
+        except (ModelError, OSError, ValueError) as exc:
+            raise EvalError(f"cannot load the models in {models_dir}: {exc}") from exc
+    files = ["initial_grasp.safetensors", "stability.safetensors"] + [
+        p or "adaptation.safetensors" for p in policies or [""]
+    ]
     out: dict[str, dict[str, Any]] = {}
-    for kind in ("initial_grasp", "stability", "adaptation"):
-        path = models_dir / f"{kind}.safetensors"
+    for name in files:
+        path = models_dir / name
         meta = read_metadata(path)
-        out[kind] = {
+        out[name.removesuffix(".safetensors")] = {
             "file": path.name,
             "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
             "placeholder": meta.get("agpt.placeholder") == "1",
@@ -109,6 +126,7 @@ def build_plan(
     models_dir: str,
     servo: SlipServoParams,
     he_agpt_config: tuple[tuple[str, Any], ...] = (),
+    sensor: str = "nominal",
 ) -> list[RunSpec]:
     specs: list[RunSpec] = []
     for obj in objects.values():
@@ -141,6 +159,8 @@ def build_plan(
             else s
             for s in specs
         ]
+    if sensor != "nominal":
+        specs = [dataclasses.replace(s, sensor=sensor) for s in specs]
     return specs
 
 
@@ -231,7 +251,7 @@ def evaluate(args: argparse.Namespace, argv: Sequence[str]) -> dict[str, Any]:
     if bad:
         raise EvalError(f"unknown controller(s) {bad} (known: {', '.join(CONTROLLERS)})")
     models_dir = Path(args.models)
-    models = model_info(models_dir)
+    models = model_info(models_dir, controllers)
     executor = open_executor(args)
     try:
         return _evaluate_on(executor, args, argv, t0, objects, controllers, models_dir, models)
@@ -287,6 +307,7 @@ def _evaluate_on(
             else str(models_dir.resolve()),
             servo=servo,
             he_agpt_config=he_agpt_config,
+            sensor=args.sensor,
         )
     except ValueError as exc:
         raise EvalError(str(exc)) from exc
@@ -320,11 +341,12 @@ def _evaluate_on(
         "placeholder_models": any(m["placeholder"] for m in models.values()),
         "servo": servo.as_dict(),
         "he_agpt_config": dict(he_agpt_config),
+        "sensor": args.sensor,
         "servo_source": source,
         "tuning": tuning,
         "wall_s": time.perf_counter() - t0,
     }
-    after = model_info(models_dir)
+    after = model_info(models_dir, controllers)
     meta["models_changed_during_run"] = any(
         after[k]["sha256"] != v["sha256"] for k, v in models.items()
     )
@@ -367,6 +389,13 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
         metavar="NAME=VALUE",
         help="he-AGPT's controller config field changed from its default (repeatable), e.g. "
         "--set lift_probe_rate=1.5; the baselines keep theirs",
+    )
+    p.add_argument(
+        "--sensor",
+        default="nominal",
+        choices=list(SENSOR_VARIANTS),
+        help="the simulated sensor, nominal or a variant the models were not trained on "
+        "(docs/simulator.md, 'Sensor variants')",
     )
     add_executor_args(p)
 

@@ -147,8 +147,9 @@ def _engine_for(spec: RunSpec) -> Any:
     from agpt.core import MODELS_DIR
 
     root = Path(spec.models_dir) if spec.models_dir else Path(MODELS_DIR)
-    sub = BY_NAME[spec.controller].models_subdir
-    return load_engine(root / sub if sub else root)
+    entry = BY_NAME[spec.controller]
+    sub = entry.models_subdir
+    return load_engine(root / sub if sub else root, entry.policy_file)
 
 
 def _run_controller(
@@ -158,9 +159,17 @@ def _run_controller(
     from agpt.control.backend import SimBackend
     from agpt.control.loop import Controller
     from agpt.eval.slip_servo import SlipServoController
+    from agpt.sim.sensors import sensor_variant
     from agpt.sim.world import SimWorld
 
-    world = SimWorld(spec.obj, seed=spec.seed, approach_mm=APPROACH_MM)
+    sensor = sensor_variant(spec.sensor)
+    world = SimWorld(
+        spec.obj,
+        seed=spec.seed,
+        approach_mm=APPROACH_MM,
+        skin=sensor.skin(),
+        tactile=sensor.tactile(),
+    )
     backend = SimBackend(world, spec.disturbances)
     engine = _engine_for(spec)
     entry = BY_NAME[spec.controller]
@@ -363,8 +372,9 @@ def _run_expert(spec: RunSpec) -> tuple[Series, dict[str, Any]]:
 
 
 # -- one run -------------------------------------------------------------------------------------
-def run_spec(spec: RunSpec) -> dict[str, Any]:
-    """Run one spec (in this process) and return its flat result dict."""
+def run_spec(spec: RunSpec, on_tick: Sequence[Callable[[Controller], None]] = ()) -> dict[str, Any]:
+    """Run one spec (in this process) and return its flat result dict; ``on_tick``: more of
+    the controller's tick hooks (a controller run only: the DAgger rollouts' recorder)."""
     from agpt.eval.metrics import load_class, pour_metrics, suite_metrics
 
     if spec.controller not in CONTROLLERS:
@@ -375,7 +385,7 @@ def run_spec(spec: RunSpec) -> dict[str, Any]:
     if BY_NAME[spec.controller].kind == "expert":
         series, info = _run_expert(spec)
     else:
-        series, info = _run_controller(spec)
+        series, info = _run_controller(spec, on_tick)
     cpu_s = time.perf_counter() - t0
     metrics = pour_metrics(series, spec) if spec.pour else suite_metrics(series, spec)
     result: dict[str, Any] = {

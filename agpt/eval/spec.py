@@ -57,6 +57,8 @@ class RunSpec:
     #: Scripted-expert runs only: OperatorConfig fields changed from the entry's operator, as
     #: (name, value) pairs (tools/reaction_bound.py: the truth bound with a reaction delay).
     operator_config: tuple[tuple[str, Any], ...] = ()
+    #: The simulated sensor (agpt.sim.sensors.VARIANTS): the nominal one or a variant.
+    sensor: str = "nominal"
 
     @property
     def pour(self) -> bool:

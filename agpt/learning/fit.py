@@ -105,6 +105,10 @@ class AdaptTrainConfig:
     #: label, the command's offset from the measured opening (on a stiff object a servo
     #: deflection, i.e. a force, not a decision).
     target: str = "dforce_n"
+    #: 0: mean squared error. In (0, 1): the pinball loss of that quantile, for a decision
+    #: where erring low costs more than erring high (the learned grip's set-point: a drop
+    #: against some extra force; 0.9 is wrong low one time in ten).
+    quantile: float = 0.0
 
 
 @dataclass
@@ -152,6 +156,13 @@ def _epochs(
 
     x_tr, y_tr, x_va, y_va = x[tr], y[tr], x[va], y[va]
     epochs, batch, seed = cfg.epochs, cfg.batch_size, cfg.seed
+    q = float(getattr(cfg, "quantile", 0.0))
+
+    def loss_fn(pred: Any, target: Any) -> Any:  # Any: torch stays an optional import
+        if q <= 0.0:
+            return torch.nn.functional.mse_loss(pred, target)
+        err = target - pred  # the pinball loss of quantile q
+        return torch.maximum(q * err, (q - 1.0) * err).mean()
 
     g = torch.Generator().manual_seed(seed)
     curves = Curves()
@@ -166,17 +177,13 @@ def _epochs(
         for k in range(0, len(perm), batch):
             idx = perm[k : k + batch]
             opt.zero_grad()
-            loss = torch.nn.functional.mse_loss(forward(model, x_tr[idx]), y_tr[idx])
-            loss.backward()  # type: ignore[no-untyped-call]
+            loss = loss_fn(forward(model, x_tr[idx]), y_tr[idx])
+            loss.backward()
             opt.step()
             total += float(loss.detach()) * len(idx)
         model.eval()
         with torch.no_grad():
-            val = (
-                float(torch.nn.functional.mse_loss(forward(model, x_va), y_va))
-                if len(x_va)
-                else math.nan
-            )
+            val = float(loss_fn(forward(model, x_va), y_va)) if len(x_va) else math.nan
         curves.train_loss.append(total / max(1, len(perm)))
         curves.val_loss.append(val)
         # The final fit has no validation split: no val field then (it would read nan).
@@ -234,9 +241,11 @@ def fit_initial_grasp(
 
 
 def fit_adaptation(
-    windows: F32, y: F64, groups: np.ndarray, cfg: AdaptTrainConfig
+    windows: F32, y: F64, groups: np.ndarray, cfg: AdaptTrainConfig, init: Any = None
 ) -> tuple[Any, Curves, np.ndarray]:
-    """The attention policy on windows [n, T, 66] -> dtheta at the last step."""
+    """The attention policy on windows [n, T, d] -> the target at the last step; ``init``: a
+    network of the same shape to start from (its normalisation is kept: a DAgger round
+    refines the last round's policy on the aggregated set)."""
     import torch
 
     from agpt.learning.nets import AttentionConfig, AttentionPolicyNet
@@ -260,11 +269,17 @@ def fit_adaptation(
             f"window_steps={cfg.window_steps} is shorter than the receptive field "
             f"{acfg.receptive_field}: training would not match the streaming step"
         )
-    net = AttentionPolicyNet(acfg)
-    flat = windows[tr].reshape(-1, windows.shape[2]).astype(np.float64)
-    m, s = _scale(flat)
-    ym, ys = float(y[tr].mean()), float(max(y[tr].std(), 1e-3))
-    net.set_normalisation(m, s, [ym], [ys])
+    if init is not None:
+        if init.config != acfg:
+            raise ValueError(f"adaptation: init network {init.config} is not {acfg}")
+        net = init
+        ym, ys = float(net.out_mean[0]), float(net.out_scale[0])
+    else:
+        net = AttentionPolicyNet(acfg)
+        flat = windows[tr].reshape(-1, windows.shape[2]).astype(np.float64)
+        m, s = _scale(flat)
+        ym, ys = float(y[tr].mean()), float(max(y[tr].std(), 1e-3))
+        net.set_normalisation(m, s, [ym], [ys])
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr)
     xt = torch.from_numpy(np.ascontiguousarray(windows, dtype=np.float32))
     yt = torch.from_numpy(((y - ym) / ys).astype(np.float32))

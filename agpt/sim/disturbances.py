@@ -163,6 +163,18 @@ class DisturbanceSet:
     def _active(self, d: Disturbance, t_s: float) -> bool:
         return d.start_s <= t_s < d.start_s + d.duration_s
 
+    def segment_at(self, t_s: float, recovery_s: float = 1.0) -> int:
+        """What part of the scenario ``t_s`` is in, for labels and figures: 1 while a
+        disturbance is on, 2 within ``recovery_s`` after one ended, 0 otherwise (the hold)."""
+        ended = -math.inf
+        for d in self.items:
+            if self._active(d, t_s):
+                return 1
+            end = d.start_s + d.duration_s
+            if end <= t_s:
+                ended = max(ended, end)
+        return 2 if t_s - ended < recovery_s else 0
+
     def needs_fine_steps(self, t_s: float) -> bool:
         """True while something varies faster than the 160 Hz frame (update every physics step)."""
         return _in_windows(self._fine, t_s)

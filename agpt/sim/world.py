@@ -199,6 +199,11 @@ class SimWorld:
         mass_kg = float(self._body_mass[self._obj_body])
         return self._dist.peak_grip_load_n(t0_s, t1_s, mass_kg)
 
+    def segment_at(self, t_s: float) -> int:
+        """The scenario's part at ``t_s`` (:meth:`DisturbanceSet.segment_at`: 0 hold,
+        1 disturbance, 2 recovery): simulator truth, for labels and figures only."""
+        return self._dist.segment_at(t_s)
+
     def grasp_pose(self, offset_mm: Sequence[float] = (0.0, 0.0, 0.0)) -> Pose:
         """The arm pose that puts the pad centres at the grasp point (plus ``offset_mm``)."""
         return Pose(t_s=self.t_s, position_m=self._grasp_pos + np.asarray(offset_mm) / 1000.0)

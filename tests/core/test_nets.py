@@ -66,6 +66,8 @@ def test_mlp_matches_torch(tmp_path: Path, activation: str, skip: int) -> None:
 
 CONFIGS = [
     AttentionConfig(),  # the shipped shape: d_in 66, d_model 64, 4 heads, 2 blocks, window 16
+    # The learned grip's (agpt.eval.dagger.DaggerConfig): the grip inputs, one small block.
+    AttentionConfig(d_in=68, d_model=32, n_blocks=1, d_ff=64, window=16),
     AttentionConfig(d_in=10, d_model=16, n_heads=2, n_blocks=1, d_ff=32, window=4, head_hidden=()),
     AttentionConfig(
         d_in=7,
@@ -89,7 +91,7 @@ def _policy(cfg: AttentionConfig, seed: int) -> AttentionPolicyNet:
     return net
 
 
-@pytest.mark.parametrize("cfg", CONFIGS, ids=["default", "small", "deep-noalibi"])
+@pytest.mark.parametrize("cfg", CONFIGS, ids=["default", "learned-grip", "small", "deep-noalibi"])
 def test_attention_forward_and_stream_match_torch(tmp_path: Path, cfg: AttentionConfig) -> None:
     net = _policy(cfg, seed=3)
     core = load_adaptation(
@@ -132,7 +134,7 @@ def test_forward_uses_only_the_receptive_field(tmp_path: Path) -> None:
         _close(core.forward(long), float(net.forward_last(torch.from_numpy(long)[None])[0]))
 
 
-@pytest.mark.parametrize("cfg", CONFIGS, ids=["default", "small", "deep-noalibi"])
+@pytest.mark.parametrize("cfg", CONFIGS, ids=["default", "learned-grip", "small", "deep-noalibi"])
 @pytest.mark.parametrize("steps", [3, 32, 50])
 def test_forward_last_equals_the_full_forward(cfg: AttentionConfig, steps: int) -> None:
     """Training's receptive-field-only forward_last is the full forward's last step."""
@@ -143,7 +145,7 @@ def test_forward_last_equals_the_full_forward(cfg: AttentionConfig, steps: int) 
 
 
 def test_reset_restarts_the_stream(tmp_path: Path) -> None:
-    net = _policy(CONFIGS[1], seed=5)
+    net = _policy(CONFIGS[2], seed=5)
     core = load_adaptation(
         export_adaptation(net, tmp_path / "a.safetensors", features=[f"f{i}" for i in range(10)])
     )

@@ -154,11 +154,12 @@ def test_tuning_refuses_test_objects() -> None:
     check_training_only(load_builtin_objects("train"))
 
 
-def test_controllers_are_the_six() -> None:
+def test_controllers_are_the_seven() -> None:
     assert CONTROLLERS == (
         "no_adapt",
         "he_agpt",
         "he_agpt_paper",
+        "learned_grip",
         "slip_servo",
         "expert",
         "truth_bound",

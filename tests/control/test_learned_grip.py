@@ -1,0 +1,161 @@
+"""The learned grip: its inputs (the grip layout, runtime and offline alike), the safety shell
+against a policy that asks for too much or too little, the controller refusing a policy of
+another kind, and the teacher's label."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agpt.control.config import ControllerConfig
+from agpt.control.shell import GripShell
+from agpt.eval.controllers import TRUTH_BOUND
+from agpt.eval.dagger import teacher_force_n, windows_of
+from agpt.features import SKIN_REL_NOISE, SKIN_VAR0, FeaturePipeline, features_from_log
+from agpt.hardware.tactile import Calibration
+from agpt.layout import GRIP_INPUTS, LAYOUT, LAYOUT_SKIN, Layout, engine_layout
+from agpt.sim.catalog import GRAVITY_M_S2
+
+GRIP = Layout.of(LAYOUT.pad, skin_change=True, grip=True)
+
+
+def test_the_grip_layout_and_the_engine_layout_by_width() -> None:
+    assert GRIP.adaptation_features[-2:] == GRIP_INPUTS and GRIP.grip
+    assert len(GRIP.adaptation_features) == len(LAYOUT.adaptation_features) + 2
+    assert not LAYOUT_SKIN.grip
+    assert engine_layout(42, 66) == LAYOUT_SKIN
+    assert engine_layout(42, 68) == GRIP
+    assert engine_layout(40, 68) == Layout.of(LAYOUT.pad, grip=True)
+    with pytest.raises(ValueError, match="67 inputs"):
+        engine_layout(42, 67)
+
+
+def test_the_grip_inputs_agree_online_and_offline() -> None:
+    rng = np.random.default_rng(0)
+    cal = Calibration(np.full(32, 50.0), np.full(32, 0.5), np.full(32, 3.0))
+    pipe = FeaturePipeline(cal, layout=GRIP)
+    n = 11
+    counts = rng.integers(0, 4000, size=(n, 32))
+    opening = rng.uniform(300, 700, size=n).round()
+    pose = rng.normal(size=(n, 7))
+    force = rng.uniform(0.0, 5.0, size=n)
+    stab, pol, _ = features_from_log(counts, opening, pose, cal, layout=GRIP, force_n=force)
+    assert pol.shape == (n, 68)
+    for k in range(n):
+        pipe.update(counts[k], float(opening[k]), pose[k], float(force[k]))
+        np.testing.assert_array_equal(pipe.policy_x, pol[k])
+        np.testing.assert_allclose(pipe.stability_x, stab[k], rtol=1e-12, atol=1e-12)
+    s = cal.apply(counts[5].astype(float))
+    ds = s - cal.apply(counts[4].astype(float))
+    change = math.log1p(float(np.mean(ds**2 / (SKIN_VAR0 + (SKIN_REL_NOISE * s) ** 2))))
+    assert pol[5, -1] == pytest.approx(change, rel=1e-6) and pol[5, -2] == np.float32(force[5])
+    with pytest.raises(ValueError, match="force reading"):
+        features_from_log(counts, opening, pose, cal, layout=GRIP)
+
+
+def _shell(**over: float) -> GripShell:
+    cfg = ControllerConfig(grip_mode="policy").replace(**over)
+    shell = GripShell(cfg, max_force_n=20.0, stroke_mm=70.0)
+    shell.start(1.0)
+    return shell
+
+
+def test_the_shell_caps_a_policy_that_asks_for_too_much() -> None:
+    shell = _shell(grip_max_n=5.0)
+    for _ in range(160):  # a second of asking for 100 N
+        got = shell.update(100.0, opening=500.0, force_n=shell.force_n)
+    assert got == pytest.approx(5.0) and shell.force_units() == 250
+    assert shell.clamped > 0
+
+
+def test_the_shell_rises_at_its_rate_and_falls_slower() -> None:
+    cfg = ControllerConfig(grip_mode="policy")
+    shell = _shell()
+    got = shell.update(3.0, opening=500.0, force_n=1.0)
+    assert got == pytest.approx(1.0 + cfg.policy_rise_n_s * cfg.period_s)
+    for _ in range(40):
+        shell.update(3.0, opening=500.0, force_n=shell.force_n)
+    assert shell.force_n == pytest.approx(3.0)
+    got = shell.update(0.0, opening=500.0, force_n=3.0)  # a policy that lets go ...
+    assert got == pytest.approx(3.0 - cfg.grip_fall_n_s * cfg.period_s)  # ... eases down
+
+
+def test_the_shell_keeps_the_grip_floor_and_a_nan() -> None:
+    cfg = ControllerConfig(grip_mode="policy")
+    shell = _shell()
+    for _ in range(2000):
+        shell.update(-5.0, opening=500.0, force_n=shell.force_n)
+    assert shell.force_n == pytest.approx(cfg.grip_min_n)
+    before = shell.force_n
+    assert shell.update(float("nan"), opening=500.0, force_n=before) == pytest.approx(before)
+
+
+def test_the_shell_caps_at_the_sensed_crush_limit() -> None:
+    """A thin wall whose force bends over to a limit load of 1.2 N: the fit caps the shell at
+    knee_margin of it, whatever the policy asks."""
+    cfg = ControllerConfig(grip_mode="policy")
+    shell = _shell()
+    opening = 600.0
+    for _ in range(3000):
+        # The wall's curve: F = 1.2 - 0.004 (30 - x)^2 for squeeze x < 30 units.
+        x = max(0.0, 600.0 - opening)
+        wall_n = 1.2 - 0.004 * (30.0 - min(x, 30.0)) ** 2 + 0.3
+        shell.update(10.0, opening=opening, force_n=min(wall_n, shell.force_n))
+        if shell.force_n > wall_n:
+            opening -= 0.25  # the fingers press on: the wall gives
+    assert shell.crush.knee_found
+    assert shell.force_n <= cfg.knee_margin * shell.crush.limit_n + 1e-9
+    assert shell.force_n < 1.5
+
+
+def test_the_controller_refuses_a_policy_that_is_not_a_grip_policy() -> None:
+    from agpt.control.backend import SimBackend
+    from agpt.control.episode import load_engine
+    from agpt.control.loop import Controller
+    from agpt.core import ModelError
+    from agpt.sim.catalog import load_builtin_objects
+    from agpt.sim.world import SimWorld
+
+    world = SimWorld(load_builtin_objects("test")["ink"], seed=0)
+    with pytest.raises(ModelError, match="grip_force_n"):
+        Controller(SimBackend(world), load_engine(), ControllerConfig(grip_mode="policy"))
+
+
+def test_the_teacher_holds_the_truth_bounds_grip() -> None:
+    w = 0.1 * GRAVITY_M_S2
+    kw = {"margin": 1.1, "ceiling": 0.96}
+    assert teacher_force_n(100.0, (0.0, 0.0, 0.0), 0.0, 0.5, 20.0, **kw) == pytest.approx(1.1 * w)
+    pulled = teacher_force_n(100.0, (0.0, 0.0, -w), 0.0, 0.5, 20.0, **kw)
+    assert pulled == pytest.approx(2.2 * w)
+    ahead = teacher_force_n(100.0, (0.0, 0.0, 0.0), 3.0 * w, 0.5, 20.0, **kw)
+    assert ahead == pytest.approx(3.3 * w)
+    assert teacher_force_n(100.0, (0.0, 0.0, -50.0), 0.0, 0.5, 1.15, **kw) == pytest.approx(
+        0.96 * 1.15
+    )
+    # A slip the truth bound feels (0.5 mm/s) gets its slip boost; a slower creep does not.
+    slipping = teacher_force_n(100.0, (0.0, 0.0, 0.0), 0.0, 0.5, 20.0, slip_mm_s=2.0, **kw)
+    assert slipping == pytest.approx(1.1 * w * (1.0 + TRUTH_BOUND.slip_boost))
+    creep = teacher_force_n(100.0, (0.0, 0.0, 0.0), 0.0, 0.5, 20.0, slip_mm_s=0.4, **kw)
+    assert creep == pytest.approx(1.1 * w)
+
+
+def test_windows_end_at_labelled_ticks_with_a_full_history() -> None:
+    x = np.arange(40, dtype=np.float32)[:, None].repeat(3, axis=1)
+    y = np.full(40, np.nan)
+    y[10:30] = np.arange(20.0)
+    seg = np.zeros(40, np.int8)
+    seg[20:] = 1
+    w, t, s = windows_of(x, y, window_steps=16, every=2, segment=seg)
+    assert w.shape == (7, 16, 3)  # ticks 16, 18, ..., 28
+    assert w[0, -1, 0] == 16.0 and w[0, 0, 0] == 1.0 and t[0] == 6.0
+    assert s.tolist() == [0, 0, 1, 1, 1, 1, 1]
+
+
+def test_the_scenarios_segments() -> None:
+    from agpt.sim.disturbances import DisturbanceSet, Pour, Push
+
+    ds = DisturbanceSet([Pour(1.0, 2.0, 20.0), Push("pull", 5.0, 0.5, 1.0)], 0, 0.05)
+    got = [ds.segment_at(t) for t in (0.5, 1.0, 2.9, 3.0, 3.99, 4.0, 5.2, 5.6, 6.6)]
+    assert got == [0, 1, 1, 2, 2, 0, 1, 2, 0]
