@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from agpt.control.config import GripMode
+from agpt.control.episode import LEARNED_GRIP_FILE
 from agpt.demo.expert import OperatorConfig
 
 Kind = Literal["controller", "slip_servo", "expert"]
@@ -69,6 +70,8 @@ class Entry:
     grip_mode: GripMode = "opening"
     models_subdir: str = ""
     operator: OperatorConfig | None = None
+    #: Another adaptation policy file in the models directory (the learned grip's).
+    policy_file: str = ""
     #: ``agpt-eval run --set`` changes its ControllerConfig (the shipped controller; the
     #: baselines keep their fixed definitions).
     configurable: bool = False
@@ -84,6 +87,16 @@ REGISTRY: tuple[Entry, ...] = (
         "#9467bd",
         "controller",
         models_subdir=PAPER_MODELS_SUBDIR,
+    ),
+    # The learned grip: the policy's grip-force set-point inside the safety shell, trained by
+    # DAgger with the truth bound as teacher (agpt-train dagger, docs/controller.md).
+    Entry(
+        "learned_grip",
+        "learned grip (DAgger)",
+        "#17becf",
+        "controller",
+        grip_mode="policy",
+        policy_file=LEARNED_GRIP_FILE,
     ),
     Entry("slip_servo", "slip servo (Romano 2011)", "#ff7f0e", "slip_servo"),
     Entry("expert", "scripted expert (truth)", "#2ca02c", "expert"),
