@@ -109,14 +109,12 @@ class FeaturePipeline:
         change starts its window again)."""
         self._first = True
 
-    def update(
-        self, counts: npt.NDArray[np.integer], opening: float, pose: F64, force_n: float = 0.0
-    ) -> None:
+    def update(self, counts: npt.NDArray[np.integer], opening: float, pose: F64) -> None:
         """Real-time. Compute every feature vector for this tick into the output buffers.
 
         ``counts``: the pad's raw taxel counts (32 on ours); ``opening``: measured theta in
-        device units; ``pose``: P as (x, y, z, qw, qx, qy, qz); ``force_n``: the gripper's
-        force reading (read by a layout with the grip inputs only).
+        device units; ``pose``: P as (x, y, z, qw, qx, qy, qz). A layout with the grip inputs
+        reads the load cue too (:meth:`set_load_shift`).
         """
         s = self._s
         self.calibration.apply(counts, out=s)  # (counts - offset) * gain, clipped at 0
@@ -153,8 +151,15 @@ class FeaturePipeline:
                 self.stability_x[n + 1 + N_POSE] = v
                 self.stability_x[n + 2 + N_POSE] = float(self._sk_hist.max())
             if self._grip:
-                self.policy_x[2 * n + 2] = force_n
-                self.policy_x[2 * n + 3] = v
+                self.policy_x[2 * n + 2] = v
+                self.policy_x[2 * n + 3] = 0.0  # set_load_shift, once the loop has the centroid
+
+    def set_load_shift(self, shift_mm: float) -> None:
+        """Real-time. The grip inputs' last one (layouts with them; a no-op otherwise): the pads'
+        pressure centroid against its place before the lift, mm (agpt.control.load.LoadCue,
+        from this tick's taxels; the loop sets it between :meth:`update` and the core's call)."""
+        if self._grip:
+            self.policy_x[-1] = shift_mm
 
     @property
     def taxels(self) -> F64:
@@ -172,12 +177,13 @@ def features_from_log(
     pose: npt.ArrayLike,
     calibration: Calibration | None = None,
     layout: Layout = LAYOUT,
-    force_n: npt.ArrayLike | None = None,
+    load_shift_mm: npt.ArrayLike | None = None,
 ) -> tuple[F64, F32, F32]:
     """Offline: one episode's (stability X [n, 40], adaptation x [n, 66], grasp input [n, 33])
     on our pads; in general [n, t + 8], [n, 2t + 2], [n, t + 1] for t taxels of ``layout``
     (X [n, t + 10] with the skin's change; x [n, 2t + 4] with the grip inputs, which read
-    ``force_n`` [n], the gripper's force reading).
+    ``load_shift_mm`` [n], the load cue the run's log records: ``load.raw_shift_mm``,
+    agpt.control.load.LoadCue's ``raw_shift_mm``).
 
     ``counts`` [n, t], ``opening`` [n], ``pose`` [n, 7]; rows in tick order, one episode (the
     deltas start from zero at row 0, as :meth:`FeaturePipeline.update` after ``reset``)."""
@@ -206,12 +212,12 @@ def features_from_log(
         stab = np.hstack([stab, v[:, None], vmax[:, None]])
     pol = np.hstack([ds, s, theta[:, None], dtheta[:, None]])
     if layout.grip:
-        if force_n is None:
-            raise ValueError("a layout with the grip inputs needs the force reading (force_n)")
-        f = np.asarray(force_n, dtype=np.float64)
-        if f.shape != (n,):
-            raise ValueError(f"expected force_n [n] = [{n}], got {f.shape}")
-        pol = np.hstack([pol, f[:, None], v[:, None]])
+        if load_shift_mm is None:
+            raise ValueError("a layout with the grip inputs needs the load cue (load_shift_mm)")
+        sh = np.asarray(load_shift_mm, dtype=np.float64)
+        if sh.shape != (n,):
+            raise ValueError(f"expected load_shift_mm [n] = [{n}], got {sh.shape}")
+        pol = np.hstack([pol, v[:, None], sh[:, None]])
     pol32: F32 = pol.astype(np.float32)
     grasp = np.hstack([s, theta[:, None]]).astype(np.float32)
     return stab, pol32, grasp

@@ -29,7 +29,7 @@ ADAPTATION_OUTPUTS: tuple[str, ...] = ("dtheta",)
 #: The learned grip (docs/controller.md, "Learned grip"): the adaptation step also reads the
 #: gripper's force reading (N) and the skin's change (agpt.features: ``skin_change``), and the
 #: policy outputs the grip-force set-point (N).
-GRIP_INPUTS: tuple[str, ...] = ("force_n", "skin_change")
+GRIP_INPUTS: tuple[str, ...] = ("skin_change", "load_shift_mm")
 GRIP_OUTPUTS: tuple[str, ...] = ("grip_force_n",)
 
 

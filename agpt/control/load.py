@@ -39,6 +39,9 @@ class LoadCue:
         self.valid = False
         self.ref_mm = 0.0  # its place before the lift (tracked in INITIAL_GRASP)
         self._raw_mm = 0.0  # this tick's centroid, unfiltered
+        #: This tick's unfiltered centroid against its place before the lift (mm; 0 before the
+        #: lift and out of contact): the learned grip's load input (agpt.layout.GRIP_INPUTS).
+        self.raw_shift_mm = 0.0
 
     def update(self, i: TickInputs, state: State, p0: float, p1: float, arm_moving: bool) -> None:
         """Real-time. Filter the centroid of this tick's pad pressures (``p0``, ``p1``: their
@@ -59,8 +62,12 @@ class LoadCue:
         if state is State.INITIAL_GRASP or state is State.CLOSING:
             self.ref_mm = self.centroid_mm  # the object rests on the table here
             i.load_shift_mm = 0.0
+            self.raw_shift_mm = 0.0
         elif self.valid:
             i.load_shift_mm = self.centroid_mm - self.ref_mm
+            self.raw_shift_mm = self._raw_mm - self.ref_mm
+        else:
+            self.raw_shift_mm = 0.0
         unloaded = (
             state in _CARRYING
             and self.valid

@@ -213,12 +213,16 @@ class Controller:
             if not self.calibrated and fsm.state is State.IDLE:
                 self._calibrate(frame.counts)
             opening = self._opening_now(float(gs.opening), be.gripper.state_age_s())
-            self.features.update(
-                frame.counts, opening, pose.as_vector(self._pose), float(gs.force_n)
-            )
+            self.features.update(frame.counts, opening, pose.as_vector(self._pose))
             fsm.measured_opening = opening
             self._grip_force_n = float(gs.force_n)
         t2 = clock()
+
+        # The carried-load cue (the grip law's load estimate, the learned grip's load input and,
+        # opt-in, the grounded guard), from this tick's taxels, before the core reads them.
+        p0, p1 = float(self._pad0.sum()), float(self._pad1.sum())
+        self.load.update(i, fsm.state, p0, p1, arm_moving)
+        self.features.set_load_shift(self.load.raw_shift_mm)
 
         # 3. the one call into the core
         out = self.out
@@ -231,11 +235,8 @@ class Controller:
         t3 = clock()
 
         # 4. guard inputs, then the state machine
-        p0, p1 = float(self._pad0.sum()), float(self._pad1.sum())
         holding = fsm.state in _HOLDING
         i.count_contact(p0, p1, fsm.measured_opening, holding, cfg.contact_counts, cfg.lost_counts)
-        # The carried-load cue: the grip law's load estimate (and, opt-in, the grounded guard).
-        self.load.update(i, fsm.state, p0, p1, arm_moving)
         margin = self.stability_margin()
         np.abs(self.features.delta_taxels, out=self._abs_ds)
         max_ds = float(self._abs_ds.max())

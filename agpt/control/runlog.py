@@ -41,6 +41,7 @@ CONTROLLER_COLUMNS: tuple[Column, ...] = (
     Column("replay.force_n", "float64", "N", "measured grip force as the loop read it"),
     Column("replay.gripper_age_s", "float64", "s", "the gripper state's age at the device"),
     Column("load.shift_mm", "float64", "mm", "carried-load cue: pad centroid shift, NaN = unseen"),
+    Column("load.raw_shift_mm", "float64", "mm", "the cue unfiltered (the learned grip's input)"),
     *(
         Column(f"timing.{s}_us", "float32", "us", f"time of the {s} stage of the tick")
         for s in (*TIMING_STAGES, "compute")
@@ -85,6 +86,7 @@ class TickLog:
             self.i64[k].fill(-1)  # -1 = no frame yet, as the run-log schema says
         # Filled after each tick by the run-log writer's hook (RunLogWriter): NaN = not seen.
         self.f64["load.shift_mm"].fill(np.nan)
+        self.f64["load.raw_shift_mm"].fill(np.nan)
         self.tactile = np.zeros((self.capacity, N_TAXELS), dtype=np.uint16)
         self.pose = np.zeros((self.capacity, 7))
         self.sim_columns = sim_columns

@@ -138,6 +138,7 @@ class RunLogWriter:
         # Set right after the tick's row (see write_pending).
         self._age = ctrl.log.f64["replay.gripper_age_s"]
         self._shift = ctrl.log.f64["load.shift_mm"]
+        self._raw_shift = ctrl.log.f64["load.raw_shift_mm"]
         ctrl.on_tick.append(self._after_tick)
 
     def _after_tick(self, ctrl: Controller) -> None:
@@ -147,6 +148,7 @@ class RunLogWriter:
             return
         self._age[k] = ctrl.backend.gripper.state_age_s()
         self._shift[k] = ctrl.fsm.inputs.load_shift_mm
+        self._raw_shift[k] = ctrl.load.raw_shift_mm
         m = self.recorder.meta["controller"]
         if m["release_tick"] is None and ctrl.fsm.inputs.release_requested:
             m["release_tick"] = int(ctrl.log.i64["frame_index"][k])

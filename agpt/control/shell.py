@@ -11,7 +11,12 @@ stays hand-written is what a safety engineer insists on, and nothing else:
   catalog. Past the highest force a wall that gives has carried, the set-point rises at
   ``wall_rise_n_s`` so that the fit sees the curve bend before the grip gets there;
 * **rate limits**: up at ``policy_rise_n_s`` (a slip is answered within a few ticks), down at
-  ``grip_fall_n_s`` (a policy that asks for less eases the object down, it does not let go).
+  ``grip_fall_n_s`` (a policy that asks for less eases the object down, it does not let go);
+* **a rise is confirmed**: the set-point rises only to the least of the last
+  :data:`CONFIRM_TICKS` asks. Fast up and slow down, a network's one- or two-tick outliers
+  would otherwise pass at once and stay for seconds: a ratchet (a 5 g cup's student asked 0.3 N
+  with bursts to 2.7 N for 40 ms and was held at 1.4 N). Three ticks are 19 ms of lag on a
+  real rise, inside the slip reaction's budget.
 
 Faults stay with the state machine and the safety layer (agpt.control.safety).
 
@@ -23,6 +28,9 @@ from __future__ import annotations
 from agpt.control.config import ControllerConfig
 from agpt.control.grip import GripLaw
 from agpt.hardware.base import UNITS_MAX
+
+#: A rise of the set-point must be asked for this many ticks in a row (the least of them).
+CONFIRM_TICKS = 3
 
 
 class GripShell:
@@ -38,6 +46,8 @@ class GripShell:
         self.crush.reset()
         self.active = False
         self.force_n = 0.0
+        self._asks = [0.0] * CONFIRM_TICKS  # the last asks, a ring (made once)
+        self._k = 0
         #: Ticks the policy's ask was cut by the shell (floor, cap, crush cap, rate).
         self.clamped = 0
 
@@ -54,13 +64,20 @@ class GripShell:
         """Real-time. The lift: the shell takes over from the initial grasp's force."""
         self.active = True
         self.force_n = min(max(force_n, self.cfg.grip_min_n), self.cap_n)
+        for k in range(CONFIRM_TICKS):
+            self._asks[k] = self.force_n
 
     def update(self, policy_n: float, opening: float, force_n: float) -> float:
         """Real-time. The set-point (N) for the policy's ask ``policy_n``, at the measured
         ``opening`` and force reading ``force_n``."""
         c = self.cfg
         self.crush.observe_wall(opening, force_n, self.force_n)
-        want = policy_n if policy_n == policy_n else self.force_n  # NaN: keep the grip
+        ask = policy_n if policy_n == policy_n else self.force_n  # NaN: keep the grip
+        self._asks[self._k] = ask
+        self._k = (self._k + 1) % CONFIRM_TICKS
+        confirmed = min(self._asks)
+        # Down at once (the fall rate limits it); up only as far as the last asks agree.
+        want = ask if ask <= self.force_n else max(self.force_n, confirmed)
         top = self.cap_n
         limited = min(max(want, c.grip_min_n), top)
         up = c.policy_rise_n_s * c.period_s
@@ -72,7 +89,7 @@ class GripShell:
             if limited > self.force_n
             else max(limited, self.force_n - down)
         )
-        if abs(new - want) > 1e-9:
+        if abs(new - ask) > 1e-9:
             self.clamped += 1
         self.force_n = min(new, top)
         return self.force_n

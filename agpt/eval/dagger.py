@@ -9,9 +9,12 @@ state it visits, the aggregated set is retrained (docs/controller.md, "Learned g
   opening, the gripper's force reading and the skin's change (agpt.layout.GRIP_INPUTS), and
   nothing from simulator truth.
 * **The teacher** is the truth bound's grip (agpt.eval.controllers.TRUTH_BOUND) on simulator
-  truth: ``margin`` x the peak load over the next ``preview_s`` (the scenario's, and the load now)
-  over 2 mu, up to ``ceiling`` of the object's force cap. It labels what the grip should be on
-  the state the student is in, whatever the student did to get there.
+  truth as a sensing controller could at best hold it: ``margin`` (1.3) x the peak load over
+  the last ``lookback_s`` (0.1 s, the scenario's, and the load now) over 2 mu, up to
+  ``ceiling`` of the object's force cap, and the truth bound's slip boost while the object
+  slides. No preview: a label from the coming load (a tug before its onset) is one the
+  sensors cannot predict. It labels what the grip should be on the state the student is in,
+  whatever the student did to get there.
 * **The loss** is the pinball loss of ``quantile`` (0.9): the policy learns the upper part of
   what the teacher would hold given what it senses, so that it errs towards a little extra
   force rather than a drop.
@@ -49,19 +52,27 @@ from agpt.layout import GRIP_INPUTS, LAYOUT
 F32 = npt.NDArray[np.float32]
 F64 = npt.NDArray[np.float64]
 
-#: The cases the rollouts visit (the pour and suite cases; "pour" is the Table I protocol).
+#: The cases the rollouts visit: the pour ("pour", the Table I protocol) and every suite case.
 DEFAULT_CASES = (
     "pour",
     "pull_ramp_0.5w",
     "pull_ramp_1w",
     "pull_ramp_2w",
+    "pull_ramp_4w",
     "press_ramp_1w",
     "pull_impulse_2w",
+    "vibration_2hz",
     "vibration_8hz",
     "vibration_25hz",
     "shake_vertical_3hz",
     "shake_lateral_5hz",
 )
+
+#: The teacher's margin over the load it sees. A sensing grip sees the present load at best and
+#: nothing of what comes: the truth bound that knows the present load exactly and nothing ahead
+#: holds the whole suite below the limit from a margin of 1.3, drops the 2 W tug on every test
+#: object at 1.1 (tools/reaction_bound.py, 100 ms; docs/evaluation.md).
+SENSING_MARGIN = 1.3
 
 
 @dataclass(frozen=True)
@@ -73,9 +84,13 @@ class DaggerConfig:
     cases: tuple[str, ...] = DEFAULT_CASES
     seeds: int = 1  # seeds per case and object, per round (round r takes seeds r*seeds..)
     pour_rate_g_s: float = 20.0
-    # The teacher: the truth bound's grip.
-    margin: float = TRUTH_BOUND.margin[0]
-    preview_s: float = TRUTH_BOUND.preview_s
+    # The teacher: the truth bound's grip as a sensing controller could at best hold it: the
+    # peak load over the last lookback_s (what a skin can have seen), nothing ahead
+    # (preview_s 0), at SENSING_MARGIN. The evaluation's truth bound sees 0.1 s ahead at 1.1:
+    # labels a student cannot predict (a tug's rise before its onset).
+    margin: float = SENSING_MARGIN
+    preview_s: float = 0.0
+    lookback_s: float = 0.1
     ceiling: float = TRUTH_BOUND_CEILING
     # The set and the network.
     every: int = 4  # one labelled tick in this many
@@ -103,6 +118,7 @@ class Rollout:
     margin: float
     preview_s: float
     ceiling: float
+    lookback_s: float = 0.0
 
 
 @dataclass
@@ -156,6 +172,7 @@ class _Recorder:
         self.x = np.zeros((max_ticks, d_in), dtype=np.float32)
         self.y = np.full(max_ticks, np.nan)
         self.segment = np.zeros(max_ticks, dtype=np.int8)  # 0 hold, 1 disturbance, 2 recovery
+        self.keep = np.zeros(max_ticks)  # the force reading (N)
         self.n = 0
         obj = item.spec.obj
         self.friction = obj.friction
@@ -171,15 +188,16 @@ class _Recorder:
         if k >= len(self.y):
             return
         # The learned grip's step, whatever the driver's own policy reads: the paper's step,
-        # then the force reading and the skin's change (agpt.features, GRIP_INPUTS).
+        # then the skin's change and the load cue (agpt.features, GRIP_INPUTS).
         f = c.features
         m = self._base
         self.x[k, :m] = f.policy_x[:m]
-        self.x[k, m] = c._grip_force_n
         stat = skin_change_stat(
             f.taxels, f.delta_taxels, SKIN_VAR0, SKIN_REL_NOISE, self._num, self._den
         )
-        self.x[k, m + 1] = math.log1p(stat)
+        self.x[k, m] = math.log1p(stat)
+        self.x[k, m + 1] = c.load.raw_shift_mm
+        self.keep[k] = c._grip_force_n  # keeping the grip, the baseline of the decision error
         self.n = k + 1
         if c.fsm.state not in self._labelled:
             return
@@ -190,7 +208,7 @@ class _Recorder:
         t = world.t_s
         it = self.item
         self.segment[k] = world.segment_at(t)
-        ahead = world.peak_grip_load_n(t, t + it.preview_s)
+        ahead = world.peak_grip_load_n(max(0.0, t - it.lookback_s), t + it.preview_s)
         self.y[k] = teacher_force_n(
             truth.mass_g,
             truth.external_force_n,
@@ -228,9 +246,21 @@ def rollout(item: Rollout) -> dict[str, Any]:
             "error": f"{type(exc).__name__}: {exc}",
             "traceback": traceback.format_exc(limit=6),
         }
-        return {"result": result, "x": rec.x[:0], "y": rec.y[:0], "segment": rec.segment[:0]}
+        return {
+            "result": result,
+            "x": rec.x[:0],
+            "y": rec.y[:0],
+            "segment": rec.segment[:0],
+            "keep": rec.keep[:0],
+        }
     n = rec.n
-    return {"result": result, "x": rec.x[:n], "y": rec.y[:n], "segment": rec.segment[:n]}
+    return {
+        "result": result,
+        "x": rec.x[:n],
+        "y": rec.y[:n],
+        "segment": rec.segment[:n],
+        "keep": rec.keep[:n],
+    }
 
 
 def _tick(bar: Any, row: dict[str, Any]) -> None:
@@ -245,9 +275,11 @@ def windows_of(
     every: int,
     offset: int = 0,
     segment: npt.NDArray[np.int8] | None = None,
-) -> tuple[F32, F64, npt.NDArray[np.int8]]:
+    keep: F64 | None = None,
+) -> tuple[F32, F64, npt.NDArray[np.int8], F64]:
     """Training windows [m, window_steps, d] ending at every ``every``-th labelled tick that
-    has a full history, their labels and their segments (0 hold, 1 disturbance, 2 recovery)."""
+    has a full history, their labels, their segments (0 hold, 1 disturbance, 2 recovery) and
+    the force reading there (``keep``, the keep-the-grip baseline; zeros without it)."""
     idx = np.flatnonzero(np.isfinite(y))
     idx = idx[idx >= window_steps - 1]
     idx = idx[(idx + offset) % every == 0]
@@ -256,10 +288,12 @@ def windows_of(
             np.zeros((0, window_steps, x.shape[1]), np.float32),
             np.zeros(0),
             np.zeros(0, np.int8),
+            np.zeros(0),
         )
     w = np.stack([x[k - window_steps + 1 : k + 1] for k in idx.tolist()])
     seg = segment[idx] if segment is not None else np.zeros(idx.size, np.int8)
-    return w.astype(np.float32), y[idx].astype(np.float64), seg.astype(np.int8)
+    kp = keep[idx] if keep is not None else np.zeros(idx.size)
+    return w.astype(np.float32), y[idx].astype(np.float64), seg.astype(np.int8), kp
 
 
 def plan(cfg: DaggerConfig, round_: int, controller: str, models_dir: str) -> list[Rollout]:
@@ -293,7 +327,7 @@ def plan(cfg: DaggerConfig, round_: int, controller: str, models_dir: str) -> li
                         case, obj, controller, seed, models_dir=models_dir, protocol="dagger"
                     )
                 )
-    return [Rollout(s, cfg.margin, cfg.preview_s, cfg.ceiling) for s in specs]
+    return [Rollout(s, cfg.margin, cfg.preview_s, cfg.ceiling, cfg.lookback_s) for s in specs]
 
 
 # -- the closed-loop figures ---------------------------------------------------------------------
@@ -334,6 +368,14 @@ def round_figures(runs: list[dict[str, Any]], bound: list[dict[str, Any]]) -> di
         ),
         "adapt_entered": econ["adapt_entered"],
         "adapt_recovered": econ["adapt_recovered"],
+        # Which runs failed, for the round's reader: "case/object/seed".
+        "failed_within": sorted(
+            f"{r['case']}/{r['object']}/{r['seed']}"
+            + (" crushed" if r["crushed"] else "")
+            + (" dropped" if r["dropped"] else "")
+            for r in w
+            if r["dropped"] or r["crushed"]
+        ),
     }
 
 
@@ -382,6 +424,7 @@ def run_dagger(
     ys: list[F64] = []
     gs: list[np.ndarray] = []
     segs: list[np.ndarray] = []
+    keeps: list[F64] = []
     rounds: list[RoundResult] = []
     net: Any = None
     best: tuple[tuple[float, float], int] | None = None
@@ -409,10 +452,17 @@ def run_dagger(
                 for got in ex.map(rollout, items):
                     runs.append(got["result"])
                     _tick(bar, got["result"])
-                    w, y, seg = windows_of(
-                        got["x"], got["y"], cfg.window_steps, cfg.every, group, got["segment"]
+                    w, y, seg, kp = windows_of(
+                        got["x"],
+                        got["y"],
+                        cfg.window_steps,
+                        cfg.every,
+                        group,
+                        got["segment"],
+                        got["keep"],
                     )
                     segs.append(seg)
+                    keeps.append(kp)
                     ticks += int(np.isfinite(got["y"]).sum())
                     xs.append(w)
                     ys.append(y)
@@ -423,6 +473,7 @@ def run_dagger(
             y_all = np.concatenate(ys)
             g_all = np.concatenate(gs)
             s_all = np.concatenate(segs)
+            k_all = np.concatenate(keeps)
             tcfg = AdaptTrainConfig(
                 window_steps=cfg.window_steps,
                 d_model=cfg.d_model,
@@ -438,7 +489,7 @@ def run_dagger(
             )
             net, curves, va = fit_adaptation(x_all, y_all, g_all, tcfg, init=net)
             fig["val_loss"] = round(curves.val_loss[-1], 5) if curves.val_loss else None
-            fig.update(_decision_errors(net, x_all[va], y_all[va], s_all[va], torch))
+            fig.update(_decision_errors(net, x_all[va], y_all[va], s_all[va], k_all[va], torch))
             rd = work_dir / f"round{k}"
             rd.mkdir(parents=True, exist_ok=True)
             for name in ("stability.safetensors", "initial_grasp.safetensors"):
@@ -494,7 +545,7 @@ SEGMENTS = ("hold", "disturbance", "recovery")
 
 
 def _decision_errors(
-    net: Any, x: F32, y: F64, segment: npt.NDArray[np.int8], torch: Any
+    net: Any, x: F32, y: F64, segment: npt.NDArray[np.int8], keep: F64, torch: Any
 ) -> dict[str, Any]:
     """The policy's error on the held-out episodes' windows against keeping the current grip
     (the force reading) and against predicting the mean: mean absolute error, N, over all
@@ -504,7 +555,6 @@ def _decision_errors(
     with torch.no_grad():
         pred = net.forward_last(torch.from_numpy(np.ascontiguousarray(x))).numpy()
     pred = pred.reshape(-1).astype(np.float64)
-    keep = x[:, -1, -2].astype(np.float64)  # the force reading at the last step (GRIP_INPUTS)
     mean = float(y.mean())
     out: dict[str, Any] = {
         "mae_policy_n": round(float(np.abs(pred - y).mean()), 4),
@@ -562,6 +612,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--epochs-per-round", type=int, default=d.epochs_per_round, help="epochs of later rounds"
     )
     p.add_argument("--quantile", type=float, default=d.quantile, help="the pinball loss' quantile")
+    p.add_argument("--margin", type=float, default=d.margin, help="the teacher's margin")
     p.add_argument("--every", type=int, default=d.every, help="one labelled tick in this many")
     p.add_argument("--out", type=Path, default=Path("models"), help="where the policy file goes")
     p.add_argument(
@@ -580,6 +631,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         epochs=args.epochs,
         epochs_per_round=args.epochs_per_round,
         quantile=args.quantile,
+        margin=args.margin,
         every=args.every,
     )
     try:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from agpt.control.config import ControllerConfig
-from agpt.control.shell import GripShell
+from agpt.control.shell import CONFIRM_TICKS, GripShell
 from agpt.eval.controllers import TRUTH_BOUND
 from agpt.eval.dagger import teacher_force_n, windows_of
 from agpt.features import SKIN_REL_NOISE, SKIN_VAR0, FeaturePipeline, features_from_log
@@ -40,18 +40,19 @@ def test_the_grip_inputs_agree_online_and_offline() -> None:
     counts = rng.integers(0, 4000, size=(n, 32))
     opening = rng.uniform(300, 700, size=n).round()
     pose = rng.normal(size=(n, 7))
-    force = rng.uniform(0.0, 5.0, size=n)
-    stab, pol, _ = features_from_log(counts, opening, pose, cal, layout=GRIP, force_n=force)
+    shift = rng.normal(0.0, 0.5, size=n)
+    stab, pol, _ = features_from_log(counts, opening, pose, cal, layout=GRIP, load_shift_mm=shift)
     assert pol.shape == (n, 68)
     for k in range(n):
-        pipe.update(counts[k], float(opening[k]), pose[k], float(force[k]))
+        pipe.update(counts[k], float(opening[k]), pose[k])
+        pipe.set_load_shift(float(shift[k]))
         np.testing.assert_array_equal(pipe.policy_x, pol[k])
         np.testing.assert_allclose(pipe.stability_x, stab[k], rtol=1e-12, atol=1e-12)
     s = cal.apply(counts[5].astype(float))
     ds = s - cal.apply(counts[4].astype(float))
     change = math.log1p(float(np.mean(ds**2 / (SKIN_VAR0 + (SKIN_REL_NOISE * s) ** 2))))
-    assert pol[5, -1] == pytest.approx(change, rel=1e-6) and pol[5, -2] == np.float32(force[5])
-    with pytest.raises(ValueError, match="force reading"):
+    assert pol[5, -2] == pytest.approx(change, rel=1e-6) and pol[5, -1] == np.float32(shift[5])
+    with pytest.raises(ValueError, match="load cue"):
         features_from_log(counts, opening, pose, cal, layout=GRIP)
 
 
@@ -73,6 +74,8 @@ def test_the_shell_caps_a_policy_that_asks_for_too_much() -> None:
 def test_the_shell_rises_at_its_rate_and_falls_slower() -> None:
     cfg = ControllerConfig(grip_mode="policy")
     shell = _shell()
+    for _ in range(CONFIRM_TICKS - 1):  # a rise waits for CONFIRM_TICKS asks in a row
+        assert shell.update(3.0, opening=500.0, force_n=1.0) == pytest.approx(1.0)
     got = shell.update(3.0, opening=500.0, force_n=1.0)
     assert got == pytest.approx(1.0 + cfg.policy_rise_n_s * cfg.period_s)
     for _ in range(40):
@@ -80,6 +83,21 @@ def test_the_shell_rises_at_its_rate_and_falls_slower() -> None:
     assert shell.force_n == pytest.approx(3.0)
     got = shell.update(0.0, opening=500.0, force_n=3.0)  # a policy that lets go ...
     assert got == pytest.approx(3.0 - cfg.grip_fall_n_s * cfg.period_s)  # ... eases down
+
+
+def test_the_shell_ignores_a_short_burst_of_asking_for_more() -> None:
+    """Outliers shorter than CONFIRM_TICKS do not move the set-point: fast up and slow down
+    they would stay for seconds (a ratchet); a rise that lasts is followed from its least ask."""
+    shell = _shell()
+    for burst in ([2.7], [0.8, 2.7], [2.7, 0.3, 1.7]):
+        for ask in burst:
+            shell.update(ask, opening=500.0, force_n=1.0)
+        for _ in range(CONFIRM_TICKS):
+            shell.update(0.9, opening=500.0, force_n=1.0)
+        assert shell.force_n <= 1.0
+    for _ in range(CONFIRM_TICKS):
+        shell.update(1.5, opening=500.0, force_n=1.0)
+    assert shell.force_n > 1.0
 
 
 def test_the_shell_keeps_the_grip_floor_and_a_nan() -> None:
@@ -147,10 +165,12 @@ def test_windows_end_at_labelled_ticks_with_a_full_history() -> None:
     y[10:30] = np.arange(20.0)
     seg = np.zeros(40, np.int8)
     seg[20:] = 1
-    w, t, s = windows_of(x, y, window_steps=16, every=2, segment=seg)
+    keep = np.arange(40.0) / 10.0
+    w, t, s, k = windows_of(x, y, window_steps=16, every=2, segment=seg, keep=keep)
     assert w.shape == (7, 16, 3)  # ticks 16, 18, ..., 28
     assert w[0, -1, 0] == 16.0 and w[0, 0, 0] == 1.0 and t[0] == 6.0
     assert s.tolist() == [0, 0, 1, 1, 1, 1, 1]
+    assert k.tolist() == pytest.approx([1.6, 1.8, 2.0, 2.2, 2.4, 2.6, 2.8])
 
 
 def test_the_scenarios_segments() -> None:

@@ -428,3 +428,37 @@ def test_workers_end_when_their_parent_is_killed(tmp_path: Path, start_method: s
     for w in alive:
         os.kill(w, signal.SIGKILL)
     assert not alive, f"workers {alive} outlived their killed parent"
+
+
+def _dagger_rollouts_on_both(tmp_path: Path) -> None:
+    import numpy as np
+
+    from agpt.eval.dagger import DaggerConfig, plan, rollout
+
+    objects = tmp_path / "one.toml"
+    objects.write_text(
+        '[water_bottle]\nshape = "cylinder"\nsize_mm = [55.0, 160.0]\nmass_g = 12.0\n'
+        "capacity_g = 330.0\nfriction = 0.40\nwall_stiffness_n_per_mm = 1.2\n"
+        "crush_force_n = 3.0\n"
+    )
+    cfg = DaggerConfig(objects=str(objects), cases=("pour", "pull_impulse_2w"))
+    items = plan(cfg, 0, "he_agpt", "")
+    with ProcessExecutor(2, start_method="fork") as pool:
+        p = list(pool.map(rollout, items))
+    with RayExecutor() as ray_ex:
+        r = list(ray_ex.map(rollout, items))
+    assert len(p) == len(r) == 2
+    for a, b in zip(p, r, strict=True):
+        assert "error" not in a["result"], a["result"]
+        for key in ("x", "y", "segment", "keep"):
+            np.testing.assert_array_equal(a[key], b[key])
+        assert np.isfinite(a["y"]).sum() > 100
+        ra, rb = dict(a["result"]), dict(b["result"])
+        ra.pop("wall_s", None), rb.pop("wall_s", None)
+        assert ra == rb
+
+
+def test_dagger_rollouts_on_ray_equal_the_process_pool(
+    ray_process: RayProcess, tmp_path: Path
+) -> None:
+    ray_process.call(_dagger_rollouts_on_both, tmp_path)

@@ -26,7 +26,7 @@ def test_each_variant_changes_one_thing() -> None:
 
 
 def test_an_unknown_variant_is_named() -> None:
-    with pytest.raises(ValueError, match="unknown sensor variant 'noisy'.*noise_x2"):
+    with pytest.raises(ValueError, match=r"unknown sensor variant 'noisy'.*noise_x2"):
         sensor_variant("noisy")
 
 
