@@ -229,8 +229,9 @@ def test_cli_reports_model_errors(tmp_path: Path) -> None:
     assert "error:" in proc.stderr and "stability.safetensors" in proc.stderr
 
 
-@pytest.mark.parametrize("adapt", [False, True], ids=["hold_only", "grip_law"])
-def test_tick_path_does_not_grow_memory(engine_factory, adapt: bool) -> None:
+@pytest.mark.parametrize("mode", ["hold_only", "grip_law", "learned_grip"])
+def test_tick_path_does_not_grow_memory(engine_factory, mode: str) -> None:
+    from agpt.control.episode import LEARNED_GRIP_FILE, load_engine
     from agpt.sim.catalog import load_builtin_objects
     from agpt.sim.world import SimWorld, TactileConfig
 
@@ -238,11 +239,15 @@ def test_tick_path_does_not_grow_memory(engine_factory, adapt: bool) -> None:
     # so that it is full before the measurement and only the controller's own growth shows.
     obj = load_builtin_objects("test")["wine_bottle"]
     world = SimWorld(obj, approach_mm=10.0, tactile=TactileConfig(buffer_frames=64))
-    # adapt=True: the shipped force-channel path (grip law, slip statistic, limit-load fit).
-    cfg = FAST.replace(adapt=adapt)
-    ctrl = Controller(
-        SimBackend(world), engine_factory(), cfg, object_width_mm=obj.width_mm, max_ticks=2000
-    )
+    # grip_law: the shipped force-channel path (grip law, slip statistic, limit-load fit);
+    # learned_grip: the policy's set-point through the safety shell (its crush fit, the ring of
+    # asks that confirms a rise).
+    cfg = FAST.replace(adapt=mode != "hold_only")
+    engine = engine_factory()
+    if mode == "learned_grip":
+        cfg = cfg.replace(grip_mode="policy")
+        engine = load_engine(policy_file=LEARNED_GRIP_FILE)
+    ctrl = Controller(SimBackend(world), engine, cfg, object_width_mm=obj.width_mm, max_ticks=2000)
     ctrl.backend.connect()
     ctrl.request_start()
     for _ in range(600):  # through the grasp into HOLD
