@@ -294,7 +294,10 @@ def test_train_and_run_the_lab_models_on_hardware(
     for name in ("initial_grasp", "stability", "adaptation"):
         assert (models / f"{name}.safetensors").is_file(), train.stdout[-2000:]
 
-    rig = SimRig(RigConfig(object_name=OBJECTS[0], objects="train")).start()
+    # The controller lifts over the arm link: the rig's own arm program lifts only once the
+    # pads squeeze 1 N, and the lab models' grasp of the 110 g jar sits about there, so the run
+    # was "no_load" (never lifted) or "holding" at random.
+    rig = SimRig(RigConfig(object_name=OBJECTS[0], objects="train", arm="link")).start()
     try:
         cfg = tmp / "ctrl.toml"
         cfg.write_text("[controller]\nwatchdog_ms = 300.0\n")
@@ -303,6 +306,7 @@ def test_train_and_run_the_lab_models_on_hardware(
                 sys.executable, "-m", "agpt.cli.controller", "--backend", "hw",
                 "--models", str(models),
                 "--gripper-port", rig.gripper_port, "--tactile-port", rig.tactile_port,
+                "--arm-port", str(rig.arm_port),
                 "--profile", "eg2-4c2", "--max-force-n", f"{rig.host_profile.max_force_n:g}",
                 *LINK, "--stale-ms", "700",
                 "--object-width-mm", f"{rig.object_width_mm:g}", "--duration", "5",

@@ -202,13 +202,15 @@ PAIRS = doc_command_pairs()
 
 def test_docs_have_command_pairs() -> None:
     assert len(PAIRS) >= 3, PAIRS
-    assert sum("--no-adapt" in c for _, c in PAIRS) >= 2  # the hold-only ones, both protocols
+    # Both protocols. Not hold-only (--no-adapt): on the hardware path the initial grasp alone
+    # carries the wine bottle only sometimes (docs/hardware.md, §5).
+    assert any("eg2-4b1" in c for _, c in PAIRS) and any("eg2-4c2" in c for _, c in PAIRS)
 
 
 @pytest.mark.parametrize("pair", PAIRS, ids=[f"pair{i}" for i in range(len(PAIRS))])
 def test_docs_hardware_commands_do_what_they_say(pair: tuple[str, str], tmp_path: Path) -> None:
     """Run as written (the links directory moved into the test's own, a short duration): the
-    wine bottle is grasped, lifted over the arm link and carried to the end of the run."""
+    object is grasped, lifted over the arm link and carried to the end of the run."""
     pytest.importorskip("mujoco")
     emulate, controller = (c.replace("/tmp/agpt", str(tmp_path / "agpt")) for c in pair)
     emu = Emulator(shlex.split(emulate)[1:], tmp_path)
@@ -225,7 +227,9 @@ def test_docs_hardware_commands_do_what_they_say(pair: tuple[str, str], tmp_path
     assert "outcome: holding" in proc.stdout, report
     assert "lift -> hold" in proc.stdout, report
     assert re.search(r"lift +[1-9][0-9.]* mm .* carried", said), report
-    assert heaviest_held_g(said) >= object_mass_g("wine_bottle"), report
+    name = re.search(r"--object (\S+)", emulate)
+    assert name is not None, emulate
+    assert heaviest_held_g(said) >= object_mass_g(name.group(1)), report
 
 
 def test_a_hardware_path_run_replays_with_identical_commands(
