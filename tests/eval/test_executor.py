@@ -389,7 +389,9 @@ import os, sys, time
 from agpt.executors import ProcessExecutor
 
 def park(x):
-    print(os.getpid(), flush=True)
+    # One write of the whole line: the two workers share the pipe, and print's text and its
+    # newline went out as two writes that could interleave (two pids on one line).
+    os.write(1, (str(os.getpid()) + chr(10)).encode())
     time.sleep(600)
     return x
 
