@@ -225,35 +225,19 @@ def rollout(item: Rollout) -> dict[str, Any]:
     """One run with the recorder on (module level: the executor's work function). Returns the
     evaluation's result row and the run's policy inputs and teacher labels; a run that raises
     is an error row with no ticks (as in the evaluation)."""
-    import traceback
-
+    from agpt.control.config import ControllerConfig
     from agpt.eval.protocol import run_spec
+    from agpt.eval.runner import error_row
     from agpt.layout import Layout
 
     d_in = len(Layout.of(LAYOUT.pad, grip=True).adaptation_features)
-    rec = _Recorder(item, int(item.spec.max_duration_s * 160) + 32, d_in)
-    spec = item.spec
+    rate_hz = ControllerConfig().rate_hz
+    rec = _Recorder(item, int(item.spec.max_duration_s * rate_hz) + 32, d_in)
     try:
-        result = run_spec(spec, on_tick=[rec])
+        result = run_spec(item.spec, on_tick=[rec])
+        n = rec.n
     except Exception as exc:  # one bad run must not take the round down
-        result = {
-            "key": spec.key(),
-            "protocol": spec.protocol,
-            "case": spec.case,
-            "controller": spec.controller,
-            "object": spec.obj.name,
-            "seed": spec.seed,
-            "error": f"{type(exc).__name__}: {exc}",
-            "traceback": traceback.format_exc(limit=6),
-        }
-        return {
-            "result": result,
-            "x": rec.x[:0],
-            "y": rec.y[:0],
-            "segment": rec.segment[:0],
-            "keep": rec.keep[:0],
-        }
-    n = rec.n
+        result, n = error_row(item.spec, exc), 0
     return {
         "result": result,
         "x": rec.x[:n],

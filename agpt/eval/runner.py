@@ -24,16 +24,22 @@ def safe_run(spec: RunSpec) -> dict[str, Any]:
     try:
         return run_spec(spec)
     except Exception as exc:  # one bad run must not take the others down
-        return {
-            "key": spec.key(),
-            "protocol": spec.protocol,
-            "case": spec.case,
-            "controller": spec.controller,
-            "object": spec.obj.name,
-            "seed": spec.seed,
-            "error": f"{type(exc).__name__}: {exc}",
-            "traceback": traceback.format_exc(limit=6),
-        }
+        return error_row(spec, exc)
+
+
+def error_row(spec: RunSpec, exc: Exception) -> dict[str, Any]:
+    """The result row of a run that raised ``exc`` (call it inside the ``except``: the row
+    carries the traceback)."""
+    return {
+        "key": spec.key(),
+        "protocol": spec.protocol,
+        "case": spec.case,
+        "controller": spec.controller,
+        "object": spec.obj.name,
+        "seed": spec.seed,
+        "error": f"{type(exc).__name__}: {exc}",
+        "traceback": traceback.format_exc(limit=6),
+    }
 
 
 def run_all(
