@@ -14,9 +14,10 @@ stays hand-written is what a safety engineer insists on, and nothing else:
   ``grip_fall_n_s`` (a policy that asks for less eases the object down, it does not let go);
 * **a rise is confirmed**: the set-point rises only to the least of the last
   :data:`CONFIRM_TICKS` asks. Fast up and slow down, a network's one- or two-tick outliers
-  would otherwise pass at once and stay for seconds: a ratchet (a 5 g cup's student asked 0.3 N
-  with bursts to 2.7 N for 40 ms and was held at 1.4 N). Three ticks are 19 ms of lag on a
-  real rise, inside the slip reaction's budget.
+  would otherwise pass at once and stay for seconds: a ratchet that held light objects at
+  several times what the policy asked on average (``test_the_shell_ignores_a_short_burst_of_
+  asking_for_more``). Three ticks are 19 ms of lag on a real rise, inside the slip reaction's
+  budget.
 
 Faults stay with the state machine and the safety layer (agpt.control.safety).
 
