@@ -80,7 +80,7 @@ class FeaturePipeline:
         # Views into the outputs, made once (slicing per tick would create objects).
         self._stab_s = self.stability_x[:n]
         self._stab_pose = self.stability_x[n + 1 : n + 1 + N_POSE]
-        self._pol_ds = self.policy_x[:n]
+        self._pol_ds = self.policy_x[:n]  # the paper's step only (not the learned grip's)
         self._pol_s = self.policy_x[n : 2 * n]
         self._grasp_s = self.grasp_x[:n]
         self._s = np.zeros(n)
@@ -90,7 +90,7 @@ class FeaturePipeline:
         self._first = True
         # The skin's change (layouts that carry it): scratch buffers and the running window.
         self._skin = layout.skin_change
-        self._grip = layout.grip  # the policy also reads the force reading and the skin change
+        self._grip = layout.grip  # the learned grip's step: the skin's change and the cues
         self._sk_num = np.zeros(n)
         self._sk_den = np.zeros(n)
         self._sk_hist = np.zeros(SKIN_WINDOW)
@@ -114,7 +114,7 @@ class FeaturePipeline:
 
         ``counts``: the pad's raw taxel counts (32 on ours); ``opening``: measured theta in
         device units; ``pose``: P as (x, y, z, qw, qx, qy, qz). A layout with the grip inputs
-        reads the load cue too (:meth:`set_load_shift`).
+        reads the load cue and the probe's anchor too (:meth:`set_grip_inputs`).
         """
         s = self._s
         self.calibration.apply(counts, out=s)  # (counts - offset) * gain, clipped at 0
@@ -134,10 +134,11 @@ class FeaturePipeline:
         np.copyto(self._stab_s, s)
         self.stability_x[n] = theta
         np.copyto(self._stab_pose, pose)
-        np.copyto(self._pol_ds, self._ds)
-        np.copyto(self._pol_s, s)
-        self.policy_x[2 * n] = theta
-        self.policy_x[2 * n + 1] = dtheta
+        if not self._grip:
+            np.copyto(self._pol_ds, self._ds)
+            np.copyto(self._pol_s, s)
+            self.policy_x[2 * n] = theta
+            self.policy_x[2 * n + 1] = dtheta
         np.copyto(self._grasp_s, s)
         self.grasp_x[n] = theta
         if self._skin or self._grip:
@@ -151,15 +152,20 @@ class FeaturePipeline:
                 self.stability_x[n + 1 + N_POSE] = v
                 self.stability_x[n + 2 + N_POSE] = float(self._sk_hist.max())
             if self._grip:
-                self.policy_x[2 * n + 2] = v
-                self.policy_x[2 * n + 3] = 0.0  # set_load_shift, once the loop has the centroid
+                self.policy_x[0] = v
+                self.policy_x[1:] = 0.0  # set_grip_inputs, once the loop has them
 
-    def set_load_shift(self, shift_mm: float) -> None:
-        """Real-time. The grip inputs' last one (layouts with them; a no-op otherwise): the pads'
-        pressure centroid against its place before the lift, mm (agpt.control.load.LoadCue,
-        from this tick's taxels; the loop sets it between :meth:`update` and the core's call)."""
+    def set_grip_inputs(self, shift_mm: float, anchor_shift_mm: float, anchor_n: float) -> None:
+        """Real-time. The grip inputs after the skin's change (layouts with them; a no-op
+        otherwise): the pads' pressure centroid against its place before the lift, mm
+        (agpt.control.load.LoadCue, from this tick's taxels), and the lift's probe: the load cue
+        and the force (N) at its end (agpt.control.shell; zeros until then). The loop sets
+        them between :meth:`update` and the core's call."""
         if self._grip:
-            self.policy_x[-1] = shift_mm
+            x = self.policy_x
+            x[-3] = shift_mm
+            x[-2] = anchor_shift_mm
+            x[-1] = anchor_n
 
     @property
     def taxels(self) -> F64:
@@ -178,12 +184,16 @@ def features_from_log(
     calibration: Calibration | None = None,
     layout: Layout = LAYOUT,
     load_shift_mm: npt.ArrayLike | None = None,
+    anchor_shift_mm: npt.ArrayLike | None = None,
+    anchor_n: npt.ArrayLike | None = None,
 ) -> tuple[F64, F32, F32]:
     """Offline: one episode's (stability X [n, 40], adaptation x [n, 66], grasp input [n, 33])
     on our pads; in general [n, t + 8], [n, 2t + 2], [n, t + 1] for t taxels of ``layout``
-    (X [n, t + 10] with the skin's change; x [n, 2t + 4] with the grip inputs, which read
+    (X [n, t + 10] with the skin's change; the learned grip's x [n, 4], the grip inputs,
+    which read
     ``load_shift_mm`` [n], the load cue the run's log records: ``load.raw_shift_mm``,
-    agpt.control.load.LoadCue's ``raw_shift_mm``).
+    agpt.control.load.LoadCue's ``raw_shift_mm``, and the probe's ``anchor_shift_mm`` and
+    ``anchor_n`` [n], the log's ``shell.anchor_shift_mm`` and ``shell.anchor_n``).
 
     ``counts`` [n, t], ``opening`` [n], ``pose`` [n, 7]; rows in tick order, one episode (the
     deltas start from zero at row 0, as :meth:`FeaturePipeline.update` after ``reset``)."""
@@ -211,13 +221,23 @@ def features_from_log(
             np.maximum(vmax[lag:], v[:-lag], out=vmax[lag:])
         stab = np.hstack([stab, v[:, None], vmax[:, None]])
     pol = np.hstack([ds, s, theta[:, None], dtheta[:, None]])
-    if layout.grip:
-        if load_shift_mm is None:
-            raise ValueError("a layout with the grip inputs needs the load cue (load_shift_mm)")
-        sh = np.asarray(load_shift_mm, dtype=np.float64)
-        if sh.shape != (n,):
-            raise ValueError(f"expected load_shift_mm [n] = [{n}], got {sh.shape}")
-        pol = np.hstack([pol, v[:, None], sh[:, None]])
+    if layout.grip:  # the learned grip's step: the grip inputs
+        if load_shift_mm is None or anchor_shift_mm is None or anchor_n is None:
+            raise ValueError(
+                "a layout with the grip inputs needs the load cue and the probe's anchor "
+                "(load_shift_mm, anchor_shift_mm, anchor_n)"
+            )
+        cols = [v]
+        for name, got in (
+            ("load_shift_mm", load_shift_mm),
+            ("anchor_shift_mm", anchor_shift_mm),
+            ("anchor_n", anchor_n),
+        ):
+            a = np.asarray(got, dtype=np.float64)
+            if a.shape != (n,):
+                raise ValueError(f"expected {name} [n] = [{n}], got {a.shape}")
+            cols.append(a)
+        pol = np.stack(cols, axis=1)
     pol32: F32 = pol.astype(np.float32)
     grasp = np.hstack([s, theta[:, None]]).astype(np.float32)
     return stab, pol32, grasp

@@ -26,11 +26,16 @@ SKIN_WINDOW = 4  # ticks of the running maximum: the state machine's debounce, u
 SKIN_CHANGE: tuple[str, ...] = ("skin_change", f"skin_change_max{SKIN_WINDOW}")
 INITIAL_GRASP_OUTPUTS: tuple[str, ...] = ("opening",)
 ADAPTATION_OUTPUTS: tuple[str, ...] = ("dtheta",)
-#: The learned grip (docs/controller.md, "Learned grip"): the adaptation step also reads the
-#: gripper's force reading (N) and the skin's change (agpt.features: ``skin_change``), and the
-#: policy outputs the grip-force set-point (N).
-GRIP_INPUTS: tuple[str, ...] = ("skin_change", "load_shift_mm")
-GRIP_OUTPUTS: tuple[str, ...] = ("grip_force_n",)
+#: The learned grip (docs/controller.md, "Learned grip"): its step is the skin's change
+#: (agpt.features: ``skin_change``), the load cue (the pads' pressure centroid against its place
+#: before the lift, agpt.control.load) and the lift's probe: the force at which the skin showed
+#: the object go and the load cue then (agpt.control.shell; zero until the probe ends). Not the
+#: taxels nor the opening: their level follows the grip's own force and their change its own
+#: steps, and a policy that reads them copies its last set-point (a student that read dS asked
+#: more while its grip rose, and rose). The policy outputs the grip-force set-point over that
+#: anchor force.
+GRIP_INPUTS: tuple[str, ...] = ("skin_change", "load_shift_mm", "anchor_shift_mm", "anchor_n")
+GRIP_OUTPUTS: tuple[str, ...] = ("grip_per_anchor",)
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,7 +52,7 @@ class Layout:
     @classmethod
     def of(cls, pad: PadProfile, *, skin_change: bool = False, grip: bool = False) -> Layout:
         """The layout of ``pad``; ``skin_change``: the stability vector ends with SKIN_CHANGE;
-        ``grip``: the adaptation step ends with GRIP_INPUTS (the learned grip's policy)."""
+        ``grip``: the adaptation step is the learned grip's, GRIP_INPUTS."""
         per_pad = pad.taxels_per_pad
         width = len(str(per_pad - 1))
         # Two digits at least: the 4 x 4 pad's names (S0_00 .. S1_15) are in the shipped models.
@@ -60,7 +65,7 @@ class Layout:
             delta_taxels=ds,
             stability_features=(*s, "theta", *POSE, *(SKIN_CHANGE if skin_change else ())),
             initial_grasp_features=(*s, "theta"),
-            adaptation_features=(*ds, *s, "theta", "dtheta", *(GRIP_INPUTS if grip else ())),
+            adaptation_features=GRIP_INPUTS if grip else (*ds, *s, "theta", "dtheta"),
         )
 
     @property
@@ -74,8 +79,8 @@ class Layout:
 
     @property
     def grip(self) -> bool:
-        """The adaptation step carries GRIP_INPUTS after dtheta (the learned grip's policy)."""
-        return self.adaptation_features[-len(GRIP_INPUTS) :] == GRIP_INPUTS
+        """The adaptation step is the learned grip's, GRIP_INPUTS."""
+        return self.adaptation_features == GRIP_INPUTS
 
 
 #: Our pad's layout: what the shipped models read.
@@ -95,7 +100,7 @@ LAYOUT_SKIN = Layout.of(PAD_4X4, skin_change=True)
 def engine_layout(stability_dim: int, policy_dim: int, pad: PadProfile = PAD_4X4) -> Layout:
     """The layout the three models of an engine read: the stability vector of
     :func:`stability_layout`, and the adaptation step of ``policy_dim`` inputs (the paper's
-    2n + 2, or with GRIP_INPUTS). ValueError for any other width."""
+    2n + 2, or the learned grip's len(GRIP_INPUTS)). ValueError for any other width."""
     base = stability_layout(stability_dim, pad)
     for grip in (False, True):
         layout = Layout.of(pad, skin_change=base.skin_change, grip=grip)
@@ -104,7 +109,7 @@ def engine_layout(stability_dim: int, policy_dim: int, pad: PadProfile = PAD_4X4
     plain = len(base.adaptation_features)
     raise ValueError(
         f"an adaptation policy of {policy_dim} inputs fits no layout of this pad (expected "
-        f"{plain}, or {plain + len(GRIP_INPUTS)} with {', '.join(GRIP_INPUTS)})"
+        f"{plain}, or {len(GRIP_INPUTS)}: {', '.join(GRIP_INPUTS)})"
     )
 
 

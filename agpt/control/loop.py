@@ -38,7 +38,7 @@ from agpt.control.slip import SkinSlip
 from agpt.control.states import STATE_CODES, State
 from agpt.control.summary import EpisodeSummary, summarize
 from agpt.core import ModelError, TickEngine
-from agpt.features import FeaturePipeline
+from agpt.features import FeaturePipeline, skin_change_stat
 from agpt.hardware.base import (
     N_TAXELS,
     UNITS_MAX,
@@ -96,6 +96,10 @@ class Controller:
         # The learned grip: the policy's grip-force set-point inside the safety shell.
         self._policy_grip = self.cfg.grip_mode == "policy" and self.cfg.adapt
         self.shell = GripShell(self.cfg, float(max_force_n), float(gripper.stroke_mm))
+        # The probe's slip statistic: the grip law's (the readout noise measured at the
+        # calibration), into buffers made once.
+        self._probe_num = np.zeros(N_TAXELS)
+        self._probe_den = np.zeros(N_TAXELS)
         if self._policy_grip and (engine.policy.outputs or []) != list(GRIP_OUTPUTS):
             raise ModelError(
                 f"{engine.policy.path}: grip_mode='policy' needs a policy that predicts "
@@ -222,7 +226,8 @@ class Controller:
         # opt-in, the grounded guard), from this tick's taxels, before the core reads them.
         p0, p1 = float(self._pad0.sum()), float(self._pad1.sum())
         self.load.update(i, fsm.state, p0, p1, arm_moving)
-        self.features.set_load_shift(self.load.raw_shift_mm)
+        shell = self.shell
+        self.features.set_grip_inputs(self.load.raw_shift_mm, shell.anchor_shift_mm, shell.anchor_n)
 
         # 3. the one call into the core
         out = self.out
@@ -347,9 +352,10 @@ class Controller:
         """Real-time. The force channel's grip has started (the lift): the law's or the shell's."""
         return self.shell.active if self._policy_grip else self.grip.active
 
-    def _update_shell(self, before: State, policy_n: float) -> None:
+    def _update_shell(self, before: State, policy_out: float) -> None:
         """Real-time. The learned grip: reset at the approach, the crush fit from the initial
-        grasp's squeeze, the shell from the lift on with the policy's ask ``policy_n`` (N)."""
+        grasp's squeeze, the probe in the lift, then the policy's output ``policy_out`` (the
+        grip over the probe's anchor force)."""
         fsm, shell = self.fsm, self.shell
         st = fsm.state
         if st is State.APPROACH and before is not State.APPROACH:
@@ -362,8 +368,25 @@ class Controller:
                 fsm.setpoint.force = min(fsm.setpoint.force, cap)
         elif st is State.LIFT or st in _CARRYING:
             if not shell.active:
-                shell.start(self._grip_force_n)
-            shell.update(policy_n, fsm.measured_opening, self._grip_force_n)
+                shell.start(self._grip_force_n, probe=self.cfg.policy_probe_rate > 0.0)
+            # The skin's slip statistic (the grip law's, agpt.control.slip).
+            f = self.features
+            stat = skin_change_stat(
+                f.taxels,
+                f.delta_taxels,
+                self.slip.var0,
+                self.cfg.slip_rel_noise,
+                self._probe_num,
+                self._probe_den,
+            )
+            shell.update(
+                shell.ask_n(policy_out),
+                fsm.measured_opening,
+                self._grip_force_n,
+                skin_stat=stat,
+                shift_mm=self.load.raw_shift_mm,
+                lifting=st is State.LIFT,
+            )
 
     def _opening_now(self, read: float, age_s: float) -> float:
         """Real-time. The opening at this tick from a state ``age_s`` old: while the fingers

@@ -4,10 +4,10 @@ state it visits, the aggregated set is retrained (docs/controller.md, "Learned g
     agpt-train dagger --rounds 4 --out models          # models/learned_grip.safetensors
     agpt-train dagger --rounds 1 --objects train --cases pull_ramp_1w --epochs 2 --out /tmp/m
 
-* **The decision**: the grip-force set-point (N) from the lift to the release, what the
-  sensors can predict: the policy reads the attention window over the tactile history, the
-  opening, the gripper's force reading and the skin's change (agpt.layout.GRIP_INPUTS), and
-  nothing from simulator truth.
+* **The decision**: the grip-force set-point from the lift's probe to the release, over the
+  probe's anchor force (agpt.control.shell), what the sensors can predict: the policy reads
+  the attention window over the skin's change, the load cue and the probe's result
+  (agpt.layout.GRIP_INPUTS), and nothing from simulator truth.
 * **The teacher** is the truth bound's grip (agpt.eval.controllers.TRUTH_BOUND) on simulator
   truth as a sensing controller could at best hold it: ``margin`` (1.3) x the peak load over
   the last ``lookback_s`` (0.1 s, the scenario's, and the load now) over 2 mu, up to
@@ -15,11 +15,12 @@ state it visits, the aggregated set is retrained (docs/controller.md, "Learned g
   slides. No preview: a label from the coming load (a tug before its onset) is one the
   sensors cannot predict. It labels what the grip should be on the state the student is in,
   whatever the student did to get there.
-* **The loss** is the pinball loss of ``quantile`` (0.9): the policy learns the upper part of
-  what the teacher would hold given what it senses, so that it errs towards a little extra
-  force rather than a drop.
-* **Round 0** (behaviour cloning) is driven by the hand-written grip law (``he_agpt``: the
-  demonstrations the controller's own sensors record); rounds 1.. by the last round's student.
+* **The loss** is the pinball loss of ``quantile`` (0.9) on the teacher's grip over the
+  anchor: the policy learns the upper part of what the teacher would hold given what it
+  senses, so that it errs towards a little extra force rather than a drop.
+* **Round 0** (behaviour cloning) is driven by the teacher itself, through the same shell
+  (``Rollout.teacher_drives``: the probe, then the teacher's grip as the shell's ask);
+  rounds 1.. by the last round's student.
   Each round adds its labelled ticks to the set and refines the network on the whole set.
   The round whose closed-loop figures are best (fewest drops and crushes below 0.9 of the
   limit, then the lowest grip against the truth bound) is exported.
@@ -46,7 +47,6 @@ import numpy.typing as npt
 
 from agpt.eval.controllers import TRUTH_BOUND, TRUTH_BOUND_CEILING
 from agpt.eval.spec import RunSpec
-from agpt.features import SKIN_REL_NOISE, SKIN_VAR0, skin_change_stat
 from agpt.layout import GRIP_INPUTS, LAYOUT
 
 F32 = npt.NDArray[np.float32]
@@ -119,6 +119,8 @@ class Rollout:
     preview_s: float
     ceiling: float
     lookback_s: float = 0.0
+    #: The teacher's ask drives the shell (round 0, behaviour cloning), not the policy's.
+    teacher_drives: bool = False
 
 
 @dataclass
@@ -161,8 +163,10 @@ def teacher_force_n(
 
 
 class _Recorder:
-    """A tick hook: the policy's input every tick, the teacher's grip on the labelled ticks
-    (LIFT, HOLD and ADAPT, both pads on the object, off the table, not dropped)."""
+    """A tick hook on a learned-grip run: the policy's input every tick (what the core read),
+    the probe's anchor, and the teacher's grip on the labelled ticks (HOLD and ADAPT and the
+    lift after the probe, both pads on the object, off the table, not dropped). With
+    ``teacher_drives`` the teacher's grip is the shell's next ask."""
 
     def __init__(self, item: Rollout, max_ticks: int, d_in: int) -> None:
         from agpt.control.states import State
@@ -173,43 +177,46 @@ class _Recorder:
         self.y = np.full(max_ticks, np.nan)
         self.segment = np.zeros(max_ticks, dtype=np.int8)  # 0 hold, 1 disturbance, 2 recovery
         self.keep = np.zeros(max_ticks)  # the force reading (N)
+        self.anchor = np.zeros(max_ticks)  # the probe's anchor force (N; 0 until it ends)
         self.n = 0
         obj = item.spec.obj
         self.friction = obj.friction
         self.cap_n = obj.force_cap_n(MAX_FORCE_N)
         self._labelled = frozenset({State.LIFT, State.HOLD, State.ADAPT})
-        self._base = d_in - len(GRIP_INPUTS)
-        n_taxels = LAYOUT.n_taxels
-        self._num = np.zeros(n_taxels)
-        self._den = np.zeros(n_taxels)
 
     def __call__(self, c: Any) -> None:
         k = self.n
         if k >= len(self.y):
             return
-        # The learned grip's step, whatever the driver's own policy reads: the paper's step,
-        # then the skin's change and the load cue (agpt.features, GRIP_INPUTS).
-        f = c.features
-        m = self._base
-        self.x[k, :m] = f.policy_x[:m]
-        stat = skin_change_stat(
-            f.taxels, f.delta_taxels, SKIN_VAR0, SKIN_REL_NOISE, self._num, self._den
-        )
-        self.x[k, m] = math.log1p(stat)
-        self.x[k, m + 1] = c.load.raw_shift_mm
+        shell = c.shell
+        x = c.features.policy_x
+        if x.shape != self.x.shape[1:]:
+            raise ValueError(
+                f"a DAgger rollout records the learned grip's step ({self.x.shape[1]} inputs: "
+                f"{', '.join(GRIP_INPUTS)}); controller {self.item.spec.controller!r} reads "
+                f"{x.shape[0]}"
+            )
+        self.x[k] = x  # the learned grip's step, what the core read
         self.keep[k] = c._grip_force_n  # keeping the grip, the baseline of the decision error
+        self.anchor[k] = shell.anchor_n
         self.n = k + 1
-        if c.fsm.state not in self._labelled:
+        if c.fsm.state not in self._labelled or not shell.active or shell.probing:
             return
         world = c.backend.world
         truth = world.truth()
+        label = self._teacher(world, truth)
+        if self.item.teacher_drives:
+            shell.teacher_n = label  # the shell's next ask
         if not (truth.pad_contact[0] and truth.pad_contact[1]) or truth.on_table or truth.dropped:
             return
+        self.y[k] = label
+        self.segment[k] = world.segment_at(world.t_s)
+
+    def _teacher(self, world: Any, truth: Any) -> float:
         t = world.t_s
         it = self.item
-        self.segment[k] = world.segment_at(t)
         ahead = world.peak_grip_load_n(max(0.0, t - it.lookback_s), t + it.preview_s)
-        self.y[k] = teacher_force_n(
+        return teacher_force_n(
             truth.mass_g,
             truth.external_force_n,
             ahead,
@@ -244,6 +251,7 @@ def rollout(item: Rollout) -> dict[str, Any]:
         "y": rec.y[:n],
         "segment": rec.segment[:n],
         "keep": rec.keep[:n],
+        "anchor": rec.anchor[:n],
     }
 
 
@@ -260,10 +268,12 @@ def windows_of(
     offset: int = 0,
     segment: npt.NDArray[np.int8] | None = None,
     keep: F64 | None = None,
-) -> tuple[F32, F64, npt.NDArray[np.int8], F64]:
+    anchor: F64 | None = None,
+) -> tuple[F32, F64, npt.NDArray[np.int8], F64, F64]:
     """Training windows [m, window_steps, d] ending at every ``every``-th labelled tick that
-    has a full history, their labels, their segments (0 hold, 1 disturbance, 2 recovery) and
-    the force reading there (``keep``, the keep-the-grip baseline; zeros without it)."""
+    has a full history, their labels, their segments (0 hold, 1 disturbance, 2 recovery), the
+    force reading there (``keep``, the keep-the-grip baseline) and the probe's anchor force
+    (zeros without them)."""
     idx = np.flatnonzero(np.isfinite(y))
     idx = idx[idx >= window_steps - 1]
     idx = idx[(idx + offset) % every == 0]
@@ -273,14 +283,22 @@ def windows_of(
             np.zeros(0),
             np.zeros(0, np.int8),
             np.zeros(0),
+            np.zeros(0),
         )
     w = np.stack([x[k - window_steps + 1 : k + 1] for k in idx.tolist()])
     seg = segment[idx] if segment is not None else np.zeros(idx.size, np.int8)
     kp = keep[idx] if keep is not None else np.zeros(idx.size)
-    return w.astype(np.float32), y[idx].astype(np.float64), seg.astype(np.int8), kp
+    an = anchor[idx] if anchor is not None else np.zeros(idx.size)
+    return w.astype(np.float32), y[idx].astype(np.float64), seg.astype(np.int8), kp, an
 
 
-def plan(cfg: DaggerConfig, round_: int, controller: str, models_dir: str) -> list[Rollout]:
+def plan(
+    cfg: DaggerConfig,
+    round_: int,
+    controller: str,
+    models_dir: str,
+    teacher_drives: bool = False,
+) -> list[Rollout]:
     """The rollouts of one round (round r: seeds r*seeds .. r*seeds + seeds - 1)."""
     from agpt.eval.protocol import pour_spec
     from agpt.eval.suite import cases_by_name, suite_spec
@@ -311,7 +329,10 @@ def plan(cfg: DaggerConfig, round_: int, controller: str, models_dir: str) -> li
                         case, obj, controller, seed, models_dir=models_dir, protocol="dagger"
                     )
                 )
-    return [Rollout(s, cfg.margin, cfg.preview_s, cfg.ceiling, cfg.lookback_s) for s in specs]
+    return [
+        Rollout(s, cfg.margin, cfg.preview_s, cfg.ceiling, cfg.lookback_s, teacher_drives)
+        for s in specs
+    ]
 
 
 # -- the closed-loop figures ---------------------------------------------------------------------
@@ -388,12 +409,10 @@ def run_dagger(
     import torch
 
     from agpt.control.episode import LEARNED_GRIP_FILE
-    from agpt.core import MODELS_DIR
     from agpt.eval.runner import safe_run
     from agpt.executors import make_executor
-    from agpt.layout import GRIP_OUTPUTS, Layout
+    from agpt.layout import Layout
     from agpt.learning.fit import AdaptTrainConfig, fit_adaptation
-    from agpt.learning.nets_file import export_adaptation
     from agpt.progress import JobProgress
 
     if cfg.rounds < 1:
@@ -409,6 +428,7 @@ def run_dagger(
     gs: list[np.ndarray] = []
     segs: list[np.ndarray] = []
     keeps: list[F64] = []
+    anchors: list[F64] = []
     rounds: list[RoundResult] = []
     net: Any = None
     best: tuple[tuple[float, float], int] | None = None
@@ -425,18 +445,21 @@ def run_dagger(
             for row in ex.map(safe_run, bound_specs):
                 _tick(bar, row)
                 bound_rows.append(row)
+        # Round 0 is the teacher's own driving through the shell (behaviour cloning); the
+        # controller loads an untrained policy of the right shape that nothing reads.
+        _export_round(_untrained(cfg, layout), work_dir / "round-1", layout, {"dagger_round": -1})
         for k in range(cfg.rounds):
             t0 = time.perf_counter()
             student_dir = work_dir / f"round{k - 1}"
-            driver = "he_agpt" if k == 0 else "learned_grip"
-            items = plan(cfg, k, driver, "" if k == 0 else str(student_dir))
+            driver = "teacher" if k == 0 else "learned_grip"
+            items = plan(cfg, k, "learned_grip", str(student_dir), teacher_drives=k == 0)
             runs: list[dict[str, Any]] = []
             ticks = 0
             with JobProgress(len(items), f"dagger round {k} ({driver})", quiet=quiet) as bar:
                 for got in ex.map(rollout, items):
                     runs.append(got["result"])
                     _tick(bar, got["result"])
-                    w, y, seg, kp = windows_of(
+                    w, y, seg, kp, an = windows_of(
                         got["x"],
                         got["y"],
                         cfg.window_steps,
@@ -444,9 +467,11 @@ def run_dagger(
                         group,
                         got["segment"],
                         got["keep"],
+                        got["anchor"],
                     )
                     segs.append(seg)
                     keeps.append(kp)
+                    anchors.append(an)
                     ticks += int(np.isfinite(got["y"]).sum())
                     xs.append(w)
                     ys.append(y)
@@ -458,6 +483,7 @@ def run_dagger(
             g_all = np.concatenate(gs)
             s_all = np.concatenate(segs)
             k_all = np.concatenate(keeps)
+            a_all = np.concatenate(anchors)
             tcfg = AdaptTrainConfig(
                 window_steps=cfg.window_steps,
                 d_model=cfg.d_model,
@@ -471,19 +497,14 @@ def run_dagger(
                 quantile=cfg.quantile,
                 val_fraction=0.2,
             )
-            net, curves, va = fit_adaptation(x_all, y_all, g_all, tcfg, init=net)
+            # The policy learns the grip over the probe's anchor (GRIP_OUTPUTS).
+            net, curves, va = fit_adaptation(x_all, y_all / a_all, g_all, tcfg, init=net)
             fig["val_loss"] = round(curves.val_loss[-1], 5) if curves.val_loss else None
-            fig.update(_decision_errors(net, x_all[va], y_all[va], s_all[va], k_all[va], torch))
-            rd = work_dir / f"round{k}"
-            rd.mkdir(parents=True, exist_ok=True)
-            for name in ("stability.safetensors", "initial_grasp.safetensors"):
-                shutil.copyfile(Path(MODELS_DIR) / name, rd / name)
-            export_adaptation(
-                net,
-                rd / LEARNED_GRIP_FILE,
-                features=layout.adaptation_features,
-                outputs=GRIP_OUTPUTS,
-                metrics={"dagger_round": k, "quantile": cfg.quantile},
+            fig.update(
+                _decision_errors(net, x_all[va], y_all[va], s_all[va], k_all[va], a_all[va], torch)
+            )
+            _export_round(
+                net, work_dir / f"round{k}", layout, {"dagger_round": k, "quantile": cfg.quantile}
             )
             # The figures of round k are the driver's: the law (k = 0) or round k - 1's student.
             res = RoundResult(k, driver, len(runs), ticks, len(y_all), fig)
@@ -525,20 +546,67 @@ def run_dagger(
     return summary
 
 
+def _untrained(cfg: DaggerConfig, layout: Any) -> Any:
+    """A policy of the DAgger network's shape before any training (round 0 loads it)."""
+    import torch
+
+    from agpt.learning.nets import AttentionConfig, AttentionPolicyNet
+
+    torch.manual_seed(cfg.seed)
+    d_in = len(layout.adaptation_features)
+    net = AttentionPolicyNet(
+        AttentionConfig(
+            d_in=d_in,
+            d_model=cfg.d_model,
+            n_blocks=cfg.n_blocks,
+            d_ff=cfg.d_ff,
+            window=cfg.attn_window,
+        )
+    )
+    net.set_normalisation(np.zeros(d_in), np.ones(d_in), [1.0], [1.0])
+    return net
+
+
+def _export_round(net: Any, rd: Path, layout: Any, metrics: dict[str, Any]) -> None:
+    """A round's models directory: its policy beside the shipped stability and grasp models."""
+    from agpt.control.episode import LEARNED_GRIP_FILE
+    from agpt.core import MODELS_DIR
+    from agpt.layout import GRIP_OUTPUTS
+    from agpt.learning.nets_file import export_adaptation
+
+    rd.mkdir(parents=True, exist_ok=True)
+    for name in ("stability.safetensors", "initial_grasp.safetensors"):
+        shutil.copyfile(Path(MODELS_DIR) / name, rd / name)
+    export_adaptation(
+        net,
+        rd / LEARNED_GRIP_FILE,
+        features=layout.adaptation_features,
+        outputs=GRIP_OUTPUTS,
+        metrics=metrics,
+    )
+
+
 SEGMENTS = ("hold", "disturbance", "recovery")
 
 
 def _decision_errors(
-    net: Any, x: F32, y: F64, segment: npt.NDArray[np.int8], keep: F64, torch: Any
+    net: Any,
+    x: F32,
+    y: F64,
+    segment: npt.NDArray[np.int8],
+    keep: F64,
+    anchor: F64,
+    torch: Any,
 ) -> dict[str, Any]:
     """The policy's error on the held-out episodes' windows against keeping the current grip
     (the force reading) and against predicting the mean: mean absolute error, N, over all
-    windows and per segment (``mae_<segment>``: policy, keep, mean)."""
+    windows and per segment (``mae_<segment>``: policy, keep, mean). The policy's output is
+    the grip over the anchor; its ask in N is that times the anchor."""
     if not len(y):
         return {"mae_policy_n": None, "mae_keep_n": None, "mae_mean_n": None}
     with torch.no_grad():
         pred = net.forward_last(torch.from_numpy(np.ascontiguousarray(x))).numpy()
-    pred = pred.reshape(-1).astype(np.float64)
+    pred = pred.reshape(-1).astype(np.float64) * anchor
     mean = float(y.mean())
     out: dict[str, Any] = {
         "mae_policy_n": round(float(np.abs(pred - y).mean()), 4),

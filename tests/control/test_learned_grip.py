@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from agpt.control.config import ControllerConfig
-from agpt.control.shell import CONFIRM_TICKS, GripShell
+from agpt.control.shell import CONFIRM_TICKS, PROBE_FLOOR_FRACTION, GripShell
 from agpt.eval.controllers import TRUTH_BOUND
 from agpt.eval.dagger import teacher_force_n, windows_of
 from agpt.features import SKIN_REL_NOISE, SKIN_VAR0, FeaturePipeline, features_from_log
@@ -22,14 +22,13 @@ GRIP = Layout.of(LAYOUT.pad, skin_change=True, grip=True)
 
 
 def test_the_grip_layout_and_the_engine_layout_by_width() -> None:
-    assert GRIP.adaptation_features[-2:] == GRIP_INPUTS and GRIP.grip
-    assert len(GRIP.adaptation_features) == len(LAYOUT.adaptation_features) + 2
+    assert GRIP.adaptation_features == GRIP_INPUTS and GRIP.grip
     assert not LAYOUT_SKIN.grip
     assert engine_layout(42, 66) == LAYOUT_SKIN
-    assert engine_layout(42, 68) == GRIP
-    assert engine_layout(40, 68) == Layout.of(LAYOUT.pad, grip=True)
-    with pytest.raises(ValueError, match="67 inputs"):
-        engine_layout(42, 67)
+    assert engine_layout(42, 4) == GRIP
+    assert engine_layout(40, 4) == Layout.of(LAYOUT.pad, grip=True)
+    with pytest.raises(ValueError, match="68 inputs"):
+        engine_layout(42, 68)
 
 
 def test_the_grip_inputs_agree_online_and_offline() -> None:
@@ -41,26 +40,85 @@ def test_the_grip_inputs_agree_online_and_offline() -> None:
     opening = rng.uniform(300, 700, size=n).round()
     pose = rng.normal(size=(n, 7))
     shift = rng.normal(0.0, 0.5, size=n)
-    stab, pol, _ = features_from_log(counts, opening, pose, cal, layout=GRIP, load_shift_mm=shift)
-    assert pol.shape == (n, 68)
+    anchor_shift = np.where(np.arange(n) < 4, 0.0, 0.3)  # the probe ends at tick 4
+    anchor = np.where(np.arange(n) < 4, 0.0, 0.7)
+    stab, pol, _ = features_from_log(
+        counts,
+        opening,
+        pose,
+        cal,
+        layout=GRIP,
+        load_shift_mm=shift,
+        anchor_shift_mm=anchor_shift,
+        anchor_n=anchor,
+    )
+    assert pol.shape == (n, 4)
     for k in range(n):
         pipe.update(counts[k], float(opening[k]), pose[k])
-        pipe.set_load_shift(float(shift[k]))
+        pipe.set_grip_inputs(float(shift[k]), float(anchor_shift[k]), float(anchor[k]))
         np.testing.assert_array_equal(pipe.policy_x, pol[k])
         np.testing.assert_allclose(pipe.stability_x, stab[k], rtol=1e-12, atol=1e-12)
     s = cal.apply(counts[5].astype(float))
     ds = s - cal.apply(counts[4].astype(float))
     change = math.log1p(float(np.mean(ds**2 / (SKIN_VAR0 + (SKIN_REL_NOISE * s) ** 2))))
-    assert pol[5, -2] == pytest.approx(change, rel=1e-6) and pol[5, -1] == np.float32(shift[5])
+    assert pol[5, -4] == pytest.approx(change, rel=1e-6) and pol[5, -3] == np.float32(shift[5])
+    assert tuple(pol[5, -2:]) == (np.float32(0.3), np.float32(0.7))
     with pytest.raises(ValueError, match="load cue"):
-        features_from_log(counts, opening, pose, cal, layout=GRIP)
+        features_from_log(counts, opening, pose, cal, layout=GRIP, load_shift_mm=shift)
 
 
 def _shell(**over: float) -> GripShell:
     cfg = ControllerConfig(grip_mode="policy").replace(**over)
     shell = GripShell(cfg, max_force_n=20.0, stroke_mm=70.0)
-    shell.start(1.0)
+    shell.start(1.0, probe=False)
     return shell
+
+
+def test_the_policy_asks_over_the_anchor_and_a_teacher_can_drive() -> None:
+    shell = _shell()
+    assert shell.anchor_n == 1.0 and not shell.probing
+    assert shell.ask_n(1.4) == pytest.approx(1.4)
+    shell.teacher_n = 0.8
+    assert shell.ask_n(1.4) == 0.8
+
+
+@pytest.mark.parametrize("end", ["slip", "floor", "lift"])
+def test_the_probe_eases_until_the_skin_shows_a_slip_the_floor_or_the_lifts_end(end: str) -> None:
+    """The lift's probe: the set-point eases at policy_probe_rate from the initial grasp's
+    force and ignores the policy; where it ends, the force read is the anchor."""
+    cfg = ControllerConfig(grip_mode="policy").replace(policy_probe_rate=2.0)
+    shell = GripShell(cfg, max_force_n=20.0, stroke_mm=70.0)
+    shell.start(1.0)
+    assert shell.probing and math.isnan(shell.ask_n(5.0))
+    for k in range(40):
+        got = shell.update(shell.ask_n(5.0), 500.0, shell.force_n, lifting=True)
+        assert got == pytest.approx((1.0 - 2.0 * cfg.period_s) ** (k + 1))
+    assert shell.probing and shell.anchor_n == shell.force_n  # the probe's course, so far
+    read = shell.force_n
+    if end == "floor":  # the probe's, below the hold's
+        while shell.probing:
+            read = shell.force_n
+            shell.update(float("nan"), 500.0, read, lifting=True, shift_mm=0.2)
+        assert read == pytest.approx(PROBE_FLOOR_FRACTION * cfg.grip_min_n)
+    else:
+        stat = 0.6 * cfg.slip_stat if end == "slip" else 1.0  # a creep ends it; a still skin not
+        lifting = end != "lift"
+        shell.update(float("nan"), 500.0, read, skin_stat=stat, shift_mm=0.2, lifting=lifting)
+    assert not shell.probing
+    assert shell.anchor_n == pytest.approx(read)
+    assert shell.anchor_shift_mm == 0.2
+    assert shell.ask_n(1.5) == pytest.approx(1.5 * shell.anchor_n)
+    # The slip is caught at once, probe_margin over the force that slipped; and the grip is
+    # back to at least the hold's floor.
+    caught = read * (1.0 + cfg.probe_margin) if end == "slip" else read
+    assert shell.force_n == pytest.approx(max(caught, cfg.grip_min_n))
+
+
+def test_a_rise_passes_at_once_while_the_skin_shows_a_slip() -> None:
+    cfg = ControllerConfig(grip_mode="policy")
+    shell = _shell()
+    got = shell.update(1.5, opening=500.0, force_n=1.0, skin_stat=2.0 * cfg.slip_stat)
+    assert got == pytest.approx(min(1.5, 1.0 + cfg.policy_rise_n_s * cfg.period_s))
 
 
 def test_the_shell_caps_a_policy_that_asks_for_too_much() -> None:
@@ -137,7 +195,7 @@ def test_the_controller_refuses_a_policy_that_is_not_a_grip_policy() -> None:
     from agpt.sim.world import SimWorld
 
     world = SimWorld(load_builtin_objects("test")["ink"], seed=0)
-    with pytest.raises(ModelError, match="grip_force_n"):
+    with pytest.raises(ModelError, match="grip_per_anchor"):
         Controller(SimBackend(world), load_engine(), ControllerConfig(grip_mode="policy"))
 
 
@@ -166,7 +224,8 @@ def test_windows_end_at_labelled_ticks_with_a_full_history() -> None:
     seg = np.zeros(40, np.int8)
     seg[20:] = 1
     keep = np.arange(40.0) / 10.0
-    w, t, s, k = windows_of(x, y, window_steps=16, every=2, segment=seg, keep=keep)
+    w, t, s, k, a = windows_of(x, y, window_steps=16, every=2, segment=seg, keep=keep)
+    assert a.tolist() == [0.0] * 7  # no anchors given
     assert w.shape == (7, 16, 3)  # ticks 16, 18, ..., 28
     assert w[0, -1, 0] == 16.0 and w[0, 0, 0] == 1.0 and t[0] == 6.0
     assert s.tolist() == [0, 0, 1, 1, 1, 1, 1]

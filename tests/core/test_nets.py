@@ -67,7 +67,7 @@ def test_mlp_matches_torch(tmp_path: Path, activation: str, skip: int) -> None:
 CONFIGS = [
     AttentionConfig(),  # the shipped shape: d_in 66, d_model 64, 4 heads, 2 blocks, window 16
     # The learned grip's (agpt.eval.dagger.DaggerConfig): the grip inputs, one small block.
-    AttentionConfig(d_in=68, d_model=32, n_blocks=1, d_ff=64, window=16),
+    AttentionConfig(d_in=4, d_model=32, n_blocks=1, d_ff=64, window=16),
     AttentionConfig(d_in=10, d_model=16, n_heads=2, n_blocks=1, d_ff=32, window=4, head_hidden=()),
     AttentionConfig(
         d_in=7,

@@ -1,6 +1,7 @@
-"""The DAgger loop end to end on a tiny set: behaviour cloning then a round driven by the
-student, each round's closed-loop figures and decision errors, the best round exported as a
-policy file the controller loads for grip_mode "policy"; and bad arguments refused."""
+"""The DAgger loop end to end on a tiny set: behaviour cloning (the teacher drives) then a
+round driven by the student, each round's closed-loop figures and decision errors, the best
+round exported as a policy file the controller loads for grip_mode "policy"; and bad arguments
+refused."""
 
 from __future__ import annotations
 
@@ -40,8 +41,9 @@ def test_dagger_on_a_tiny_set_end_to_end(
     with ProcessExecutor(2, start_method="fork") as ex:
         summary = run_dagger(cfg, tmp_path / "out", tmp_path / "work", executor=ex, quiet=True)
     rounds = summary["rounds"]
-    # Round 0: the law drives; round 1: round 0's student; then round 1's student is scored.
-    assert [r["driver"] for r in rounds] == ["he_agpt", "learned_grip", "learned_grip"]
+    # Round 0: the teacher drives (through the shell); round 1: round 0's student; then round
+    # 1's student is scored.
+    assert [r["driver"] for r in rounds] == ["teacher", "learned_grip", "learned_grip"]
     assert all(r["runs"] == 1 for r in rounds)
     assert rounds[0]["ticks"] > 100 and rounds[1]["set_size"] > rounds[0]["set_size"]
     for r in rounds:

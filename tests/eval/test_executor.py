@@ -435,6 +435,7 @@ def test_workers_end_when_their_parent_is_killed(tmp_path: Path, start_method: s
 def _dagger_rollouts_on_both(tmp_path: Path) -> None:
     import numpy as np
 
+    from agpt.core import MODELS_DIR
     from agpt.eval.dagger import DaggerConfig, plan, rollout
 
     objects = tmp_path / "one.toml"
@@ -444,7 +445,9 @@ def _dagger_rollouts_on_both(tmp_path: Path) -> None:
         "crush_force_n = 3.0\n"
     )
     cfg = DaggerConfig(objects=str(objects), cases=("pour", "pull_impulse_2w"))
-    items = plan(cfg, 0, "he_agpt", "")
+    # Round 0's rollouts: the teacher drives the shipped learned grip's shell; a student
+    # drives the same way with its own models directory.
+    items = plan(cfg, 0, "learned_grip", str(MODELS_DIR), teacher_drives=True)
     with ProcessExecutor(2, start_method="fork") as pool:
         p = list(pool.map(rollout, items))
     with RayExecutor() as ray_ex:
@@ -452,7 +455,7 @@ def _dagger_rollouts_on_both(tmp_path: Path) -> None:
     assert len(p) == len(r) == 2
     for a, b in zip(p, r, strict=True):
         assert "error" not in a["result"], a["result"]
-        for key in ("x", "y", "segment", "keep"):
+        for key in ("x", "y", "segment", "keep", "anchor"):
             np.testing.assert_array_equal(a[key], b[key])
         assert np.isfinite(a["y"]).sum() > 100
         ra, rb = dict(a["result"]), dict(b["result"])
