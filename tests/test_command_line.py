@@ -135,8 +135,9 @@ def test_a_mistyped_config_field_gets_a_suggestion(
     from agpt.cli.controller import main
     from agpt.eval.cli import EvalError, parse_overrides
 
+    # The closest first (the learned grip's policy_probe_rate is the second).
     with pytest.raises(EvalError, match=r"unknown field 'controller.lift_prob_rate'; did you mean "
-                       r"'lift_probe_rate'\?"):  # fmt: skip
+                       r"'lift_probe_rate' or"):  # fmt: skip
         parse_overrides(["lift_prob_rate=1.5"])
     cfg = tmp_path / "c.toml"
     cfg.write_text("[controller]\nwatchdog = 80\n")
