@@ -83,15 +83,15 @@ class ControllerConfig:
         "force", doc="force: grip-force law in HOLD/ADAPT; opening: paper; policy: learned grip"
     )
     # The learned grip's shell (agpt.control.shell): its rise, and past what a giving wall has
-    # carried a slower one, so that the limit-load fit sees the curve bend. A student's
-    # outliers at 200 N/s and 1.5 N/s crushed the tea can and the mouthwash in nearly every
-    # case (the teacher, which never asks too much, held the 2 W tug better at those rates).
+    # carried a slower one, so that the limit-load fit sees the curve bend. Faster rises serve
+    # a teacher that never asks too much, but pass a student's outliers on to thin walls
+    # (docs/controller.md, "Learned grip").
     policy_rise_n_s: float = _f(40.0, 0.01, 1000.0, "policy: the set-point rises this fast")
     policy_wall_rise_n_s: float = _f(0.5, 0.01, 1000.0, "... and past a giving wall's, this")
     # The learned grip's probe (agpt.control.shell): the lift eases the grip by this fraction
     # per second from the initial grasp's force until the skin shows the object go (3 comes
     # down from the touch's force, up to ~5x what a light object needs, within the 0.5 s
-    # lift). 0 = off, the default: docs/controller.md, "Learned grip", says why.
+    # lift). 0 = no probe: the anchor is the initial grasp's force.
     policy_probe_rate: float = _f(3.0, 0.0, 100.0, "policy: the lift eases the grip this /s")
     grip_min_n: float = _f(0.2, 0.0, 100.0, "the hold never presses less than this")
     grip_max_n: float = _f(EG2_SIM.max_force_n, 0.0, 1000.0, "... nor more than this")

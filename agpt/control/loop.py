@@ -38,7 +38,7 @@ from agpt.control.slip import SkinSlip
 from agpt.control.states import STATE_CODES, State
 from agpt.control.summary import EpisodeSummary, summarize
 from agpt.core import ModelError, TickEngine
-from agpt.features import FeaturePipeline, skin_change_stat
+from agpt.features import FeaturePipeline
 from agpt.hardware.base import (
     N_TAXELS,
     UNITS_MAX,
@@ -96,17 +96,13 @@ class Controller:
         # The learned grip: the policy's grip-force set-point inside the safety shell.
         self._policy_grip = self.cfg.grip_mode == "policy" and self.cfg.adapt
         self.shell = GripShell(self.cfg, float(max_force_n), float(gripper.stroke_mm))
-        # The probe's slip statistic: the grip law's (the readout noise measured at the
-        # calibration), into buffers made once.
-        self._probe_num = np.zeros(N_TAXELS)
-        self._probe_den = np.zeros(N_TAXELS)
         if self._policy_grip and (engine.policy.outputs or []) != list(GRIP_OUTPUTS):
             raise ModelError(
                 f"{engine.policy.path}: grip_mode='policy' needs a policy that predicts "
                 f"{GRIP_OUTPUTS[0]} (agpt-train dagger); this one predicts "
                 f"{engine.policy.outputs or ['dtheta']}"
             )
-        self.slip = SkinSlip(self.cfg, N_TAXELS)  # the skin's slip statistic (force mode)
+        self.slip = SkinSlip(self.cfg, N_TAXELS)  # the skin's slip statistic (force mode, probe)
         # A policy trained on the expert's grip decisions (label.dforce_n) steers the level in
         # ADAPT; one trained on the paper's dtheta only drives the "opening" law.
         self._policy_force = (engine.policy.outputs or []) == ["dforce_n"]
@@ -368,17 +364,9 @@ class Controller:
                 fsm.setpoint.force = min(fsm.setpoint.force, cap)
         elif st is State.LIFT or st in _CARRYING:
             if not shell.active:
-                shell.start(self._grip_force_n, probe=self.cfg.policy_probe_rate > 0.0)
-            # The skin's slip statistic (the grip law's, agpt.control.slip).
-            f = self.features
-            stat = skin_change_stat(
-                f.taxels,
-                f.delta_taxels,
-                self.slip.var0,
-                self.cfg.slip_rel_noise,
-                self._probe_num,
-                self._probe_den,
-            )
+                shell.start(self._grip_force_n)
+            # The skin's slip statistic, the grip law's (agpt.control.slip).
+            stat = self.slip.measure(self.features.taxels, self.features.delta_taxels)
             shell.update(
                 shell.ask_n(policy_out),
                 fsm.measured_opening,
@@ -402,7 +390,8 @@ class Controller:
 
     @property
     def slip_stat(self) -> float:
-        """This tick's slip statistic from the skin (about 1 while still; force mode)."""
+        """This tick's slip statistic from the skin (about 1 while still; force and policy
+        mode)."""
         return self.slip.stat
 
     # -- the two decisions a baseline controller may replace (real-time) ----------------------

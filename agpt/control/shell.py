@@ -14,7 +14,7 @@ insists on, and nothing else:
   (:data:`PROBE_FLOOR_FRACTION` of the hold's) is reached, or the lift ends; the force read
   then is the anchor. At the slip the set-point steps ``probe_margin`` over that force at once
   (and to no less than the hold's floor): in the simulator an object eased past its slip ratio
-  loses the pads' contact within two ticks of the skin's first sign, before a confirmed ask
+  loses the pads' contact a few ticks after the skin's first sign, sooner than a confirmed ask
   could rise. No demonstration can give an unseen object's friction, and the skin shows it
   only when the object goes: the grip it needs differs 2x over the catalog's frictions
   (0.30-0.60). ``policy_probe_rate`` 0: no probe, the anchor is the initial grasp's force;
@@ -48,8 +48,9 @@ from agpt.hardware.base import UNITS_MAX
 #: A rise of the set-point must be asked for this many ticks in a row (the least of them).
 CONFIRM_TICKS = 3
 #: The probe ends at this fraction of ``slip_stat``: an object eased past its slip ratio
-#: creeps first, at 3-4 on the statistic for a few ticks before it goes (still: 1-3). Ending
-#: early on noise only leaves the anchor higher; ending late loses the object.
+#: creeps first, for a few ticks in which the statistic stands above a still skin's but below
+#: the grip law's bar. Ending early on noise only leaves the anchor higher; ending late loses
+#: the object.
 PROBE_SLIP_FRACTION = 0.5
 #: The probe eases down to this fraction of ``grip_min_n`` (0.05 N: 2.5 force units), below the
 #: hold's floor: an object that has not gone by the floor gives only an upper bound for what it
@@ -92,13 +93,13 @@ class GripShell:
         """Real-time. Before the lift (the initial grasp's squeeze): only the crush fit."""
         self.crush.observe_wall(opening, force_n, setpoint_n)
 
-    def start(self, force_n: float, probe: bool = True) -> None:
+    def start(self, force_n: float) -> None:
         """Real-time. The lift: the shell takes over from the initial grasp's force and, with
-        ``probe``, eases it to find the anchor (without: the anchor is this force)."""
+        ``policy_probe_rate`` > 0, eases it to find the anchor (0: the anchor is this force)."""
         self.active = True
         self.force_n = min(max(force_n, self.cfg.grip_min_n), self.cap_n)
-        self.probing = probe
-        if not probe:
+        self.probing = self.cfg.policy_probe_rate > 0.0
+        if not self.probing:
             self._end_probe(self.force_n, 0.0)
 
     def _end_probe(self, force_n: float, shift_mm: float) -> None:

@@ -71,6 +71,14 @@ class SkinSlip:
         var = 2.0 * (cal.noise_counts * cal.gain) ** 2
         self.var0 = max(float(np.median(var)), 1.0)
 
+    def measure(self, taxels: F64, delta_taxels: F64) -> float:
+        """Real-time. This tick's statistic alone (``stat``, also returned), with none of what
+        :meth:`update` makes of it: the learned grip's shell reads it (agpt.control.shell)."""
+        self.stat = skin_change_stat(
+            taxels, delta_taxels, self.var0, self.cfg.slip_rel_noise, self._num, self._den
+        )
+        return self.stat
+
     def update(
         self,
         taxels: F64,
@@ -91,9 +99,7 @@ class SkinSlip:
         cfg = self.cfg
         self.event = False
         self.reanchor = False
-        self.stat = skin_change_stat(
-            taxels, delta_taxels, self.var0, cfg.slip_rel_noise, self._num, self._den
-        )
+        self.measure(taxels, delta_taxels)
         step = abs(grip_force_n - self._force_n) / max(self._force_n, 0.1)
         if step > 0.05:
             self._force_n = grip_force_n

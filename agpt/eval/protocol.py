@@ -389,12 +389,7 @@ def run_spec(spec: RunSpec, on_tick: Sequence[Callable[[Controller], None]] = ()
     cpu_s = time.perf_counter() - t0
     metrics = pour_metrics(series, spec) if spec.pour else suite_metrics(series, spec)
     result: dict[str, Any] = {
-        "key": spec.key(),
-        "protocol": spec.protocol,
-        "case": spec.case,
-        "controller": spec.controller,
-        "object": spec.obj.name,
-        "seed": spec.seed,
+        **spec.row_head(),
         "limit_g": round(spec.obj.holding_limit_g(MAX_FORCE_N), 2),
         "full_g": round(spec.obj.full_mass_g, 2),
         "sim_s": round(float(series.t_s[-1]) if series.t_s.size else 0.0, 3),

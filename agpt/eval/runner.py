@@ -31,12 +31,7 @@ def error_row(spec: RunSpec, exc: Exception) -> dict[str, Any]:
     """The result row of a run that raised ``exc`` (call it inside the ``except``: the row
     carries the traceback)."""
     return {
-        "key": spec.key(),
-        "protocol": spec.protocol,
-        "case": spec.case,
-        "controller": spec.controller,
-        "object": spec.obj.name,
-        "seed": spec.seed,
+        **spec.row_head(),
         "error": f"{type(exc).__name__}: {exc}",
         "traceback": traceback.format_exc(limit=6),
     }

@@ -67,6 +67,17 @@ class RunSpec:
     def key(self) -> str:
         return f"{self.protocol}/{self.case}/{self.controller}/{self.obj.name}/{self.seed}"
 
+    def row_head(self) -> dict[str, Any]:
+        """The fields every result row of this run starts with, an error row's too."""
+        return {
+            "key": self.key(),
+            "protocol": self.protocol,
+            "case": self.case,
+            "controller": self.controller,
+            "object": self.obj.name,
+            "seed": self.seed,
+        }
+
 
 @dataclass
 class Series:

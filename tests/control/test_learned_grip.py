@@ -68,9 +68,9 @@ def test_the_grip_inputs_agree_online_and_offline() -> None:
 
 
 def _shell(**over: float) -> GripShell:
-    cfg = ControllerConfig(grip_mode="policy").replace(**over)
+    cfg = ControllerConfig(grip_mode="policy").replace(**{"policy_probe_rate": 0.0, **over})
     shell = GripShell(cfg, max_force_n=20.0, stroke_mm=70.0)
-    shell.start(1.0, probe=False)
+    shell.start(1.0)  # no probe: the anchor is the start's force
     return shell
 
 
