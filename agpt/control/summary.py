@@ -98,16 +98,21 @@ def first_flag_t_s(log: TickLog, column: str) -> float | None:
     return None if k is None else float(log.f64["timestamp"][k])
 
 
-#: The carried-load cue (the pads' centroid shift down the rows, LoadCue) this far or more
-#: while held counts as the object's weight having come on (the lifted wine bottle and tea can
-#: shift 0.06-0.09 mm, a light object held on the table 0.00-0.03 mm).
+#: The carried-load cue (the pads' centroid shift down the rows, LoadCue), averaged over
+#: :data:`LOAD_SEEN_WINDOW_S`, this far or more while held counts as the object's weight having
+#: come on (the lifted wine bottle and tea can shift 0.06-0.09 mm).
 LOAD_SEEN_SHIFT_MM = 0.05
+#: Why an average: on an object that never left the table the cue's level sits anywhere in
+#: about +-0.05 mm (where the pads landed) and its tick-to-tick peaks reach the threshold; a
+#: weight that came on stays.
+LOAD_SEEN_WINDOW_S = 0.5
 
 
-def load_seen(log: TickLog) -> tuple[bool | None, float]:
+def load_seen(log: TickLog, period_s: float) -> tuple[bool | None, float]:
     """Did the held object's weight come on? None: not a question here (the arm was moved,
-    so the lift is known; or the load cue was not logged); else whether the load shift reached
-    :data:`LOAD_SEEN_SHIFT_MM` while held, and its largest value (mm)."""
+    so the lift is known; or the load cue was not logged); else whether the load shift's
+    :data:`LOAD_SEEN_WINDOW_S` average reached :data:`LOAD_SEEN_SHIFT_MM` while held, and the
+    largest average (mm)."""
     n = log.n
     if n == 0 or bool(log.i64["arm.moving"][:n].any()):
         return None, 0.0
@@ -116,7 +121,8 @@ def load_seen(log: TickLog) -> tuple[bool | None, float]:
     values = shift[held & np.isfinite(shift)]
     if values.size == 0:
         return None, 0.0
-    top = float(values.max())
+    width = max(1, min(values.size, round(LOAD_SEEN_WINDOW_S / period_s)))
+    top = float(np.convolve(values, np.full(width, 1.0 / width), mode="valid").max())
     return top >= LOAD_SEEN_SHIFT_MM, top
 
 
@@ -164,7 +170,7 @@ def summarize(
         outcome = "holding"
     else:
         outcome = "not_grasped"
-    seen, top_shift_mm = load_seen(log)
+    seen, top_shift_mm = load_seen(log, period_s)
     if outcome in ("holding", "placed") and seen is False:
         # Nothing moved the arm (no arm link), and the pads never felt the weight: the lab's
         # arm program may never have lifted the object. Not "holding".
@@ -198,8 +204,9 @@ def summarize(
         )
     if seen is False:
         warnings.append(
-            "no arm link and the pads never felt the object's weight come on (load shift at "
-            f"most {top_shift_mm:.3f} mm, below {LOAD_SEEN_SHIFT_MM:g} mm): the object was "
+            "no arm link and the pads never felt the object's weight come on (load shift's "
+            f"{LOAD_SEEN_WINDOW_S:g} s average at most {top_shift_mm:.3f} mm, below "
+            f"{LOAD_SEEN_SHIFT_MM:g} mm): the object was "
             "not lifted, or is too light for the pads to show its weight"
         )
     if placeholder_models:
