@@ -14,13 +14,14 @@ import numpy.typing as npt
 from agpt.eval.slip_servo import SlipServoParams
 from agpt.sim.catalog import ObjectSpec
 from agpt.sim.disturbances import Disturbance, Pour
+from agpt.sim.truth import TruthConfig
 
 F64 = npt.NDArray[np.float64]
 BOOL = npt.NDArray[np.bool_]
 
 #: No contact this many ticks (0.1 s) after the object was held = lost (the stop rule and the
-#: metrics use the same).
-LOST_TICKS = 16
+#: metrics use the same): the simulator's own drop latch, one frame per control tick.
+LOST_TICKS = TruthConfig().contact_lost_frames
 
 
 @dataclass(frozen=True, slots=True)
@@ -51,9 +52,9 @@ class RunSpec:
     #: Suite, periodic cases (vibration, shake): the disturbance's frequency, for the need's
     #: per-cycle peak (0 = not periodic).
     period_hz: float = 0.0
-    #: he-AGPT only: ControllerConfig fields changed from their defaults (``agpt-eval run --set``),
+    #: grip_law only: ControllerConfig fields changed from their defaults (``agpt-eval run --set``),
     #: as (name, value) pairs; the baselines keep their fixed definitions.
-    he_agpt_config: tuple[tuple[str, Any], ...] = ()
+    law_config: tuple[tuple[str, Any], ...] = ()
     #: Scripted-expert runs only: OperatorConfig fields changed from the entry's operator, as
     #: (name, value) pairs (tools/reaction_bound.py: the truth bound with a reaction delay).
     operator_config: tuple[tuple[str, Any], ...] = ()

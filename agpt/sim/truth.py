@@ -19,7 +19,12 @@ F64 = npt.NDArray[np.float64]
 class TruthConfig:
     contact_threshold_n: float = 0.05  # pad "in contact" above this total normal force
     grasp_settle_frames: int = 10  # both pads in contact this long = grasp established
-    contact_lost_frames: int = 3  # no contact this long (off the table) = dropped
+    #: No contact this long (off the table) = dropped: 0.1 s, a fall of 49 mm, past any pad.
+    #: Not shorter: while a held object slides, MuJoCo's soft contact pushes the pads back and
+    #: the contact list empties for a few frames although the fingers press on (docs/simulator.md,
+    #: "Known limits"); a latch at 3 frames counted objects the pads caught again a few mm lower
+    #: as drops. The evaluation's lost rule reads this value (``agpt.eval.spec.LOST_TICKS``).
+    contact_lost_frames: int = 16
     drop_slip_mm: float = 15.0  # or the object slid this far out of the fingers
 
 
