@@ -42,6 +42,10 @@ CONTROLLER_COLUMNS: tuple[Column, ...] = (
     Column("replay.gripper_age_s", "float64", "s", "the gripper state's age at the device"),
     Column("load.shift_mm", "float64", "mm", "carried-load cue: pad centroid shift, NaN = unseen"),
     Column("load.raw_shift_mm", "float64", "mm", "the cue unfiltered (the learned grip's input)"),
+    # The lift probe's result as the learned grip read it (agpt.control.shell): with the skin
+    # and the raw cue, what rebuilds its inputs offline (agpt.features.features_from_log).
+    Column("shell.anchor_n", "float64", "N", "the learned grip's anchor force, NaN = not used"),
+    Column("shell.anchor_shift_mm", "float64", "mm", "the load cue at the anchor, NaN = not used"),
     *(
         Column(f"timing.{s}_us", "float32", "us", f"time of the {s} stage of the tick")
         for s in (*TIMING_STAGES, "compute")
@@ -87,6 +91,8 @@ class TickLog:
         # Filled after each tick by the run-log writer's hook (RunLogWriter): NaN = not seen.
         self.f64["load.shift_mm"].fill(np.nan)
         self.f64["load.raw_shift_mm"].fill(np.nan)
+        self.f64["shell.anchor_n"].fill(np.nan)
+        self.f64["shell.anchor_shift_mm"].fill(np.nan)
         self.tactile = np.zeros((self.capacity, N_TAXELS), dtype=np.uint16)
         self.pose = np.zeros((self.capacity, 7))
         self.sim_columns = sim_columns

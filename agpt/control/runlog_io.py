@@ -139,6 +139,11 @@ class RunLogWriter:
         self._age = ctrl.log.f64["replay.gripper_age_s"]
         self._shift = ctrl.log.f64["load.shift_mm"]
         self._raw_shift = ctrl.log.f64["load.raw_shift_mm"]
+        # The learned grip's probe inputs as its core call read them (float32 in the features):
+        # a grip layout's last two inputs; NaN on the other layouts.
+        self._anchor_n = ctrl.log.f64["shell.anchor_n"]
+        self._anchor_shift = ctrl.log.f64["shell.anchor_shift_mm"]
+        self._grip_x = ctrl.features.policy_x if ctrl.features.layout.grip else None
         ctrl.on_tick.append(self._after_tick)
 
     def _after_tick(self, ctrl: Controller) -> None:
@@ -149,6 +154,9 @@ class RunLogWriter:
         self._age[k] = ctrl.backend.gripper.state_age_s()
         self._shift[k] = ctrl.fsm.inputs.load_shift_mm
         self._raw_shift[k] = ctrl.load.raw_shift_mm
+        if self._grip_x is not None:
+            self._anchor_shift[k] = self._grip_x[-2]
+            self._anchor_n[k] = self._grip_x[-1]
         m = self.recorder.meta["controller"]
         if m["release_tick"] is None and ctrl.fsm.inputs.release_requested:
             m["release_tick"] = int(ctrl.log.i64["frame_index"][k])

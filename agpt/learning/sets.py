@@ -22,6 +22,11 @@ F64 = npt.NDArray[np.float64]
 F32 = npt.NDArray[np.float32]
 
 
+#: The run-log columns the learned grip's inputs read beyond the skin (agpt.control.runlog):
+#: the raw load cue and the lift probe's result, in features_from_log's order.
+GRIP_LOG_COLUMNS = ("load.raw_shift_mm", "shell.anchor_shift_mm", "shell.anchor_n")
+
+
 class TrainingDataError(ValueError):
     """The dataset cannot be trained on; the message names the file, set or column."""
 
@@ -48,7 +53,8 @@ def load_episode_features(
     data_dir: Path, calibration_ticks: int = 16, layout: Layout = LAYOUT
 ) -> EpisodeFeatures:
     """Every episode's features (agpt.features.features_from_log); ``layout`` decides the
-    stability vector (the paper's X, or X with the skin's change)."""
+    stability vector (the paper's X, or X with the skin's change) and, for the learned grip's
+    layout, reads its load cue and probe inputs from the log's columns (agpt.control.runlog)."""
     from agpt.data.reader import LogSchemaError, read_log
     from agpt.features import features_from_log
     from agpt.hardware.tactile import Calibration
@@ -65,9 +71,15 @@ def load_episode_features(
         "observation.tactile",
         "observation.opening",
         "observation.pose",
+        *(GRIP_LOG_COLUMNS if layout.grip else ()),
     ):
         if col not in t.column_names:
-            raise TrainingDataError(f"{path}: column {col!r} missing")
+            why = (
+                " (the learned grip's inputs: a run of the learned grip)"
+                if col in GRIP_LOG_COLUMNS
+                else ""
+            )
+            raise TrainingDataError(f"{path}: column {col!r} missing{why}")
     ep = t.column("episode_index").to_numpy()
     frame = t.column("frame_index").to_numpy()
     counts = _fixed_list(t, "observation.tactile", N_TAXELS)
@@ -80,6 +92,7 @@ def load_episode_features(
     order = np.lexsort((frame, ep))
     ep, frame = ep[order], frame[order]
     counts, opening, pose = counts[order], opening[order], pose[order]
+    grip = [t.column(c).to_numpy()[order] for c in GRIP_LOG_COLUMNS] if layout.grip else None
     bounds = np.flatnonzero(np.diff(ep)) + 1
     for rows in np.split(np.arange(len(ep)), bounds):
         if not len(rows):
@@ -93,7 +106,16 @@ def load_episode_features(
             raise TrainingDataError(
                 f"{path}: episode {e}: tactile calibration failed: {exc}"
             ) from exc
-        s, p, g = features_from_log(counts[rows], opening[rows], pose[rows], cal, layout)
+        cues = {}
+        if grip is not None:
+            cues = dict(
+                zip(
+                    ("load_shift_mm", "anchor_shift_mm", "anchor_n"),
+                    (c[rows] for c in grip),
+                    strict=True,
+                )
+            )
+        s, p, g = features_from_log(counts[rows], opening[rows], pose[rows], cal, layout, **cues)
         out.stability[e], out.policy[e], out.grasp[e] = s, p, g
     if not out.stability:
         raise TrainingDataError(f"{path}: no episodes")

@@ -5,6 +5,7 @@ another kind, and the teacher's label."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -238,3 +239,43 @@ def test_the_scenarios_segments() -> None:
     ds = DisturbanceSet([Pour(1.0, 2.0, 20.0), Push("pull", 5.0, 0.5, 1.0)], 0, 0.05)
     got = [ds.segment_at(t) for t in (0.5, 1.0, 2.9, 3.0, 3.99, 4.0, 5.2, 5.6, 6.6)]
     assert got == [0, 1, 1, 2, 2, 0, 1, 2, 0]
+
+
+def test_a_run_log_rebuilds_what_the_learned_grip_read(tmp_path: Path) -> None:
+    """The log's skin, raw load cue and probe columns give the very inputs the core read."""
+    pytest.importorskip("mujoco")
+    from agpt.control.episode import LEARNED_GRIP_FILE, SimEpisode, load_engine, make_sim
+    from agpt.control.loop import Controller
+    from agpt.control.runlog_io import RunLogWriter
+    from agpt.data.reader import read_log
+    from agpt.learning.sets import GRIP_LOG_COLUMNS
+
+    ep = SimEpisode("milk_bottle", duration_s=3.5)
+    world, backend = make_sim(ep)
+    engine = load_engine(policy_file=LEARNED_GRIP_FILE)
+    cfg = ControllerConfig(grip_mode="policy")
+    ctrl = Controller(backend, engine, cfg, object_width_mm=world.object.width_mm, max_ticks=700)
+    seen: list[np.ndarray] = []
+    ctrl.on_tick.append(lambda c: seen.append(c.features.policy_x.copy()))
+    with RunLogWriter(ctrl, tmp_path / "run") as w:
+        ctrl.run(ep.duration_s)
+    table = read_log(w.path).table
+    assert table.num_rows == len(seen) == ctrl.log.n
+    cues = [table.column(c).to_numpy() for c in GRIP_LOG_COLUMNS]
+    assert np.nanmax(cues[2]) > 0.0  # the probe ended: the anchor is a force
+    counts = np.asarray(table.column("observation.tactile").to_pylist(), dtype=np.int64)
+    opening = table.column("observation.opening").to_numpy()
+    pose = np.asarray(table.column("observation.pose").to_pylist())
+    # The calibration is taken on tick calibration_ticks; the deltas restart on the next one.
+    k0 = ctrl.calibration_ticks + 1
+    _, pol, _ = features_from_log(
+        counts[k0:],
+        opening[k0:],
+        pose[k0:],
+        ctrl.features.calibration,
+        layout=GRIP,
+        load_shift_mm=cues[0][k0:],
+        anchor_shift_mm=cues[1][k0:],
+        anchor_n=cues[2][k0:],
+    )
+    np.testing.assert_array_equal(pol, np.asarray(seen[k0:]))
