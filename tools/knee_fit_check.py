@@ -47,8 +47,8 @@ def check(name: str, seed: int, config: tuple[tuple[str, Any], ...]) -> str:
     """One pour: the fit's estimate / limit as the set-point passes FRACTIONS of the limit."""
     obj = resolve_objects("test")[name]
     limit = float(obj.crush_force_n or math.inf)
-    spec = pour_spec(obj, "he_agpt", seed, rate_g_s=20.0, start_s=POUR_START_S)
-    spec = replace(spec, he_agpt_config=config)
+    spec = pour_spec(obj, "grip_law", seed, rate_g_s=20.0, start_s=POUR_START_S)
+    spec = replace(spec, law_config=config)
     seen: dict[float, float] = {}
     peak = [0.0]
 

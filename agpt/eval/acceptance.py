@@ -16,7 +16,7 @@ from agpt.eval.aggregate import (
     mean_of,
     ok_runs,
 )
-from agpt.eval.controllers import LABELS
+from agpt.eval.controllers import LABELS, SHIPPED
 
 
 # -- acceptance ("what must be shown") -------------------------------------------------------------
@@ -32,7 +32,7 @@ def acceptance(table1: list[dict[str, Any]], suite: dict[str, Any] | None) -> li
 
     # 1. every object gains at least the paper's relative gain.
     parts, met1 = [], True
-    rows = [r for r in table1 if held(r, "no_adapt") is not None and held(r, "he_agpt") is not None]
+    rows = [r for r in table1 if held(r, "no_adapt") is not None and held(r, SHIPPED) is not None]
     for r in rows:
         g, pg = r["gain"], r["paper_gain"]
         need = max(pg, 1.0) if pg is not None else 1.0
@@ -46,20 +46,22 @@ def acceptance(table1: list[dict[str, Any]], suite: dict[str, Any] | None) -> li
         "With adaptation every test object holds more than without, by at least the paper's "
         "relative gain",
         met1 if rows else None,
-        "he-AGPT / no adaptation, mean held: " + "; ".join(parts) if parts else "no runs",
+        (f"{LABELS[SHIPPED]} / no adaptation, mean held: " + "; ".join(parts))
+        if parts
+        else "no runs",
     )
     # 2. adaptive within 10 % of the physical limit.
     parts, met2 = [], True
-    rows = [r for r in table1 if held(r, "he_agpt") is not None and r["limit_g"]]
+    rows = [r for r in table1 if held(r, SHIPPED) is not None and r["limit_g"]]
     worst: tuple[float, str] | None = None
     for r in rows:
-        frac = (held(r, "he_agpt") or 0.0) / r["limit_g"]
+        frac = (held(r, SHIPPED) or 0.0) / r["limit_g"]
         ok = frac >= 1.0 - WITHIN_LIMIT
         met2 = met2 and ok
         if worst is None or frac < worst[0]:
             worst = (frac, r["object"])
         parts.append(f"{r['object']} {100 * frac:.0f} %{'' if ok else ' NOT MET'}")
-    detail = "he-AGPT mean held / physical limit: " + "; ".join(parts)
+    detail = f"{LABELS[SHIPPED]} mean held / physical limit: " + "; ".join(parts)
     if worst is not None and not met2:
         detail += (
             f". Worst: {worst[1]}, {100 * (1 - WITHIN_LIMIT - worst[0]):.0f} points short of 90 %"
@@ -71,18 +73,17 @@ def acceptance(table1: list[dict[str, Any]], suite: dict[str, Any] | None) -> li
         detail if rows else "no runs",
     )
     # 3. no drops in the suite below the limit.
-    if suite and "he_agpt" in suite["per_controller"]:
-        s = suite["per_controller"]["he_agpt"]
+    if suite and SHIPPED in suite["per_controller"]:
+        s = suite["per_controller"][SHIPPED]
         crushed_below = s.get("crushes_below_limit", 0)
         failing = [
-            f"{case} ({v['he_agpt']['below_limit_runs'] - v['he_agpt']['success_below_limit']})"
+            f"{case} ({v[SHIPPED]['below_limit_runs'] - v[SHIPPED]['success_below_limit']})"
             for case, v in suite["per_case"].items()
-            if "he_agpt" in v
-            and v["he_agpt"]["success_below_limit"] < v["he_agpt"]["below_limit_runs"]
+            if SHIPPED in v and v[SHIPPED]["success_below_limit"] < v[SHIPPED]["below_limit_runs"]
         ]
         line(
             "suite_drops",
-            "No drops in the disturbance suite below the physical limit (he-AGPT)",
+            f"No drops in the disturbance suite below the physical limit ({LABELS[SHIPPED]})",
             s["drops_below_limit"] == 0 if s["below_limit_runs"] else None,
             f"{s['drops_below_limit']} drops in {s['below_limit_runs']} below-limit runs"
             + (
@@ -103,47 +104,45 @@ def acceptance(table1: list[dict[str, Any]], suite: dict[str, Any] | None) -> li
             None,
             "suite not run",
         )
-    # 4. he-AGPT vs the slip servo.
-    rows = [
-        r for r in table1 if held(r, "he_agpt") is not None and held(r, "slip_servo") is not None
-    ]
+    # 4. the shipped controller vs the slip servo.
+    rows = [r for r in table1 if held(r, SHIPPED) is not None and held(r, "slip_servo") is not None]
     if rows:
-        he = float(np.mean([(held(r, "he_agpt") or 0.0) / r["limit_g"] for r in rows]))
+        he = float(np.mean([(held(r, SHIPPED) or 0.0) / r["limit_g"] for r in rows]))
         sv = float(np.mean([(held(r, "slip_servo") or 0.0) / r["limit_g"] for r in rows]))
         match = he >= sv
         detail = (
-            f"weight held (mean fraction of the limit over {len(rows)} objects): he-AGPT "
+            f"weight held (mean fraction of the limit over {len(rows)} objects): {LABELS[SHIPPED]} "
             f"{100 * he:.1f} %, slip servo {100 * sv:.1f} % ({100 * (he - sv):+.1f} points, "
             f"{'matches' if match else 'does NOT match'})"
         )
         beats_force = beats_drops = False
-        if suite and {"he_agpt", "slip_servo"} <= set(suite["per_controller"]):
-            a, b = suite["per_controller"]["he_agpt"], suite["per_controller"]["slip_servo"]
+        if suite and {SHIPPED, "slip_servo"} <= set(suite["per_controller"]):
+            a, b = suite["per_controller"][SHIPPED], suite["per_controller"]["slip_servo"]
             fa, fb = a["mean_force_ratio"], b["mean_force_ratio"]
             beats_force = fa is not None and fb is not None and fa < fb
-            da = a["drops_below_limit"] + sum(r["controllers"]["he_agpt"]["drops"] for r in rows)
+            da = a["drops_below_limit"] + sum(r["controllers"][SHIPPED]["drops"] for r in rows)
             db = b["drops_below_limit"] + sum(r["controllers"]["slip_servo"]["drops"] for r in rows)
             beats_drops = da < db
             detail += (
-                f"; grip force / minimum in the suite: he-AGPT {fa}, slip servo {fb} "
+                f"; grip force / minimum in the suite: {LABELS[SHIPPED]} {fa}, slip servo {fb} "
                 f"({'lower' if beats_force else 'NOT lower'}); drops (Table I + suite below "
-                f"the limit): he-AGPT {da}, slip servo {db} "
+                f"the limit): {LABELS[SHIPPED]} {da}, slip servo {db} "
                 f"({'fewer' if beats_drops else 'NOT fewer'})"
             )
         else:
             detail += "; suite not run, grip force and drops from Table I only"
-            fa = mean_of(r["controllers"]["he_agpt"]["mean_force_ratio"] for r in rows)
+            fa = mean_of(r["controllers"][SHIPPED]["mean_force_ratio"] for r in rows)
             fb = mean_of(r["controllers"]["slip_servo"]["mean_force_ratio"] for r in rows)
             beats_force = fa is not None and fb is not None and fa < fb
         line(
             "vs_slip_servo",
-            "he-AGPT at least matches the slip servo on weight held and beats it on grip force "
-            "or drops",
+            f"{LABELS[SHIPPED]} at least matches the slip servo on weight held and beats it on "
+            "grip force or drops",
             match and (beats_force or beats_drops),
             detail,
         )
     else:
-        line("vs_slip_servo", "he-AGPT vs the slip servo", None, "not both run")
+        line("vs_slip_servo", f"{LABELS[SHIPPED]} vs the slip servo", None, "not both run")
     return out
 
 
@@ -183,7 +182,7 @@ def acceptance_load_tracking(
     table1: list[dict[str, Any]],
     suite: dict[str, Any] | None,
     runs: list[dict[str, Any]],
-    controller: str = "he_agpt",
+    controller: str = SHIPPED,
 ) -> list[dict[str, Any]]:
     """The load-tracking targets of ``controller`` (docs/evaluation.md): the suite within the
     limit, economy against the truth bound on the same runs, the initial grasp, recovery, slip

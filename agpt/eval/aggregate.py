@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from agpt.eval.controllers import SHIPPED
 from agpt.eval.paper import TABLE_I
 
 #: "within 10 % of each object's physical limit"
@@ -90,8 +91,8 @@ def aggregate_table1(
                 "mean_force_n": rnd(mean_of(r.get("mean_force_n") for r in ok)),
             }
         no = row["controllers"].get("no_adapt", {}).get("held_mean_g")
-        he = row["controllers"].get("he_agpt", {}).get("held_mean_g")
-        # gain_unbounded: no adaptation held nothing and he-AGPT held something.
+        he = row["controllers"].get(SHIPPED, {}).get("held_mean_g")
+        # gain_unbounded: no adaptation held nothing and the shipped controller held something.
         row["gain"] = round(he / no, 3) if no and he is not None else None
         row["gain_unbounded"] = bool(no == 0.0 and he)
         rows.append(row)

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from agpt.eval.controllers import BY_NAME, CONTROLLERS
+from agpt.eval.controllers import BY_NAME, CONTROLLERS, SHIPPED
 from agpt.eval.protocol import MAX_FORCE_N, pour_spec
 from agpt.eval.report import (
     RESULTS_JSON,
@@ -77,7 +77,7 @@ def load_catalog(source: str, only: Sequence[str] | None = None) -> dict[str, Ob
 
 
 def model_info(
-    models_dir: Path, controllers: Sequence[str] = ("he_agpt",)
+    models_dir: Path, controllers: Sequence[str] = (SHIPPED,)
 ) -> dict[str, dict[str, Any]]:
     """Which model files the run used: hash, placeholder flag, training data hash. The policy
     files are the ones ``controllers`` load from ``models_dir`` (the adaptation policy, the
@@ -125,7 +125,7 @@ def build_plan(
     pour_rate_g_s: float,
     models_dir: str,
     servo: SlipServoParams,
-    he_agpt_config: tuple[tuple[str, Any], ...] = (),
+    law_config: tuple[tuple[str, Any], ...] = (),
     sensor: str = "nominal",
 ) -> list[RunSpec]:
     specs: list[RunSpec] = []
@@ -152,9 +152,9 @@ def build_plan(
                         specs.append(
                             suite_spec(case, obj, c, seed, models_dir=models_dir, servo=servo)
                         )
-    if he_agpt_config:
+    if law_config:
         specs = [
-            dataclasses.replace(s, he_agpt_config=he_agpt_config)
+            dataclasses.replace(s, law_config=law_config)
             if BY_NAME[s.controller].configurable
             else s
             for s in specs
@@ -188,13 +188,14 @@ def parse_overrides(items: Sequence[str]) -> tuple[tuple[str, Any], ...]:
 def pick_typical(
     runs: list[dict[str, Any]], objects: dict[str, ObjectSpec]
 ) -> dict[str, Any] | None:
-    """The object whose he-AGPT (else first controller) held fraction is the median, seed 0."""
+    """The object whose shipped controller's (else the first's) held fraction is the median,
+    seed 0."""
     with_series = [r for r in runs if "series" in r]
     if not with_series:
         return None
     lead = (
-        "he_agpt"
-        if any(r["controller"] == "he_agpt" for r in with_series)
+        SHIPPED
+        if any(r["controller"] == SHIPPED for r in with_series)
         else with_series[0]["controller"]
     )
     fracs = sorted(
@@ -292,7 +293,7 @@ def _evaluate_on(
             if tuning
             else "defaults, NOT tuned (no tuning file)"
         )
-    he_agpt_config = parse_overrides(args.set or [])
+    law_config = parse_overrides(args.set or [])
     try:
         specs = build_plan(
             objects,
@@ -306,7 +307,7 @@ def _evaluate_on(
             if models_dir.resolve() == MODELS_DIR.resolve()
             else str(models_dir.resolve()),
             servo=servo,
-            he_agpt_config=he_agpt_config,
+            law_config=law_config,
             sensor=args.sensor,
         )
     except ValueError as exc:
@@ -340,7 +341,7 @@ def _evaluate_on(
         "models_dir": str(models_dir),
         "placeholder_models": any(m["placeholder"] for m in models.values()),
         "servo": servo.as_dict(),
-        "he_agpt_config": dict(he_agpt_config),
+        "law_config": dict(law_config),
         "sensor": args.sensor,
         "servo_source": source,
         "tuning": tuning,
@@ -387,7 +388,7 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
         "--set",
         action="append",
         metavar="NAME=VALUE",
-        help="he-AGPT's controller config field changed from its default (repeatable), e.g. "
+        help="the grip law's controller config field changed from its default (repeatable), e.g. "
         "--set lift_probe_rate=1.5; the baselines keep theirs",
     )
     p.add_argument(

@@ -80,7 +80,9 @@ class Entry:
 REGISTRY: tuple[Entry, ...] = (
     # Without adaptation the hold keeps the initial grasp (the paper's "without").
     Entry("no_adapt", "no adaptation", "#9e9e9e", "controller", adapt=False),
-    Entry("he_agpt", "he-AGPT", "#1f77b4", "controller", grip_mode="force", configurable=True),
+    # The hand-written grip law (agpt.control.grip): the shipped controller until the learned
+    # grip holds as well, then the baseline it is measured against.
+    Entry("grip_law", "grip law", "#1f77b4", "controller", grip_mode="force", configurable=True),
     Entry(
         "he_agpt_paper",
         "he-AGPT (paper's law)",
@@ -104,6 +106,9 @@ REGISTRY: tuple[Entry, ...] = (
 )
 
 BY_NAME: dict[str, Entry] = {e.name: e for e in REGISTRY}
+#: The controller ``agpt-controller`` runs with no arguments: the one the acceptance checks, the
+#: gain over no adaptation and ``--set`` speak of.
+SHIPPED = "grip_law"
 CONTROLLERS: tuple[str, ...] = tuple(e.name for e in REGISTRY)
 LABELS: dict[str, str] = {e.name: e.label for e in REGISTRY}
 COLOURS: dict[str, str] = {e.name: e.colour for e in REGISTRY}

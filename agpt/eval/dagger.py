@@ -438,7 +438,7 @@ def run_dagger(
         bound_specs = [
             replace(r.spec, controller="truth_bound", models_dir="")
             for k in range(cfg.rounds)
-            for r in plan(cfg, k, "he_agpt", "")
+            for r in plan(cfg, k, "grip_law", "")
         ]
         with JobProgress(len(bound_specs), "dagger: truth bound", quiet=quiet) as bar:
             bound_rows = []

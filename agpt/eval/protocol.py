@@ -7,7 +7,7 @@ Every run builds its own world and engine (so it can run in a worker process) an
 
 * ``no_adapt``   -- the agpt controller with ``ControllerConfig(adapt=False)``: initial grasp by
   the generator, then hold only (the paper's "without");
-* ``he_agpt``    -- the agpt controller as shipped (generator, GMM stability, the grip-force
+* ``grip_law``   -- the agpt controller as shipped (generator, GMM stability, the grip-force
   law of :mod:`agpt.control.grip` on the force channel);
 * ``he_agpt_paper`` -- the same models with the paper's literal law: theta' = theta + dtheta from
   the attention policy in ADAPT, the force limit at its cap (``grip_mode="opening"``);
@@ -174,8 +174,8 @@ def _run_controller(
     engine = _engine_for(spec)
     entry = BY_NAME[spec.controller]
     cfg = ControllerConfig(adapt=entry.adapt, grip_mode=entry.grip_mode)
-    if entry.configurable and spec.he_agpt_config:
-        cfg = cfg.replace(**dict(spec.he_agpt_config))
+    if entry.configurable and spec.law_config:
+        cfg = cfg.replace(**dict(spec.law_config))
     max_ticks = int(spec.max_duration_s * cfg.rate_hz) + 16
     ctrl: Controller
     if entry.kind == "slip_servo":

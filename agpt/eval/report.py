@@ -225,7 +225,7 @@ def render_markdown(data: dict[str, Any]) -> str:
     if meta.get("placeholder_models"):
         lines += [
             "> **PLACEHOLDER MODELS.** The model files in `models/` carry `agpt.placeholder=1` "
-            "(untrained). The he-AGPT and no-adaptation numbers below only show that the pipeline "
+            "(untrained). The controllers' numbers below only show that the pipeline "
             "runs; they say nothing about the method. Re-run with the trained models.",
             "",
         ]
@@ -252,9 +252,9 @@ def render_markdown(data: dict[str, Any]) -> str:
         f"- slip servo: slip_threshold {meta['servo']['slip_threshold']}, hold_gain_units "
         f"{meta['servo']['hold_gain_units']} ({meta['servo_source']})",
     ]
-    if meta.get("he_agpt_config"):
-        changed = ", ".join(f"{k} = {v}" for k, v in meta["he_agpt_config"].items())
-        lines.append(f"- he-AGPT's controller config changed from the shipped defaults: {changed}")
+    if meta.get("law_config"):
+        changed = ", ".join(f"{k} = {v}" for k, v in meta["law_config"].items())
+        lines.append(f"- the grip law's config changed from the shipped defaults: {changed}")
     unstable = [r for r in data.get("runs", []) if r.get("sim_unstable_t_s") is not None]
     if unstable:
         after = sum(

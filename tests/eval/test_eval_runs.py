@@ -26,7 +26,7 @@ def test_table1_row_one_object_one_seed() -> None:
     obj = load_builtin_objects("test")["perfume"]  # 45 g of capacity: a short pour
     runs = [
         run_spec(pour_spec(obj, c, 0, rate_g_s=60.0, full_hold_s=0.3))
-        for c in ("no_adapt", "he_agpt")
+        for c in ("no_adapt", "grip_law")
     ]
     for r in runs:
         assert "error" not in r, r
@@ -37,10 +37,10 @@ def test_table1_row_one_object_one_seed() -> None:
         assert isinstance(r["dropped"], bool) and isinstance(r["crushed"], bool)
         assert r["outcome"] in ("held", "dropped", "crushed", "not_grasped")
         assert r["sim_s"] > 0.0
-    (row,) = aggregate_table1(runs, ["no_adapt", "he_agpt"])
+    (row,) = aggregate_table1(runs, ["no_adapt", "grip_law"])
     assert row["object"] == "perfume"
     assert (row["paper_without_g"], row["paper_with_g"]) == (94.0, 133.0)
-    for c in ("no_adapt", "he_agpt"):
+    for c in ("no_adapt", "grip_law"):
         assert set(row["controllers"][c]) >= ROW_KEYS
         assert row["controllers"][c]["n"] == 1
     assert "gain" in row and "gain_unbounded" in row
@@ -145,7 +145,7 @@ def test_suite_cases_are_scaled_and_flagged() -> None:
     # The tea can (mu 0.35, crush 1.15 N) cannot carry four times its weight on top.
     tea = objs["tea_can"]
     four = next(c for c in CASES if c.name == "pull_ramp_4w")
-    assert not suite_spec(four, tea, "he_agpt", 0).below_limit
+    assert not suite_spec(four, tea, "grip_law", 0).below_limit
 
 
 def test_tuning_refuses_test_objects() -> None:
@@ -157,7 +157,7 @@ def test_tuning_refuses_test_objects() -> None:
 def test_controllers_are_the_seven() -> None:
     assert CONTROLLERS == (
         "no_adapt",
-        "he_agpt",
+        "grip_law",
         "he_agpt_paper",
         "learned_grip",
         "slip_servo",
@@ -199,18 +199,18 @@ def test_set_changes_he_agpt_config_only_and_is_validated() -> None:
     objects = {"ink": load_builtin_objects("test")["ink"]}
     specs = cli.build_plan(
         objects,
-        controllers=["he_agpt", "no_adapt"],
+        controllers=["grip_law", "no_adapt"],
         seeds=1,
         suite_seeds=0,
         cases=None,
         pour_rate_g_s=25.0,
         models_dir="",
         servo=SlipServoParams(),
-        he_agpt_config=changes[:1],
+        law_config=changes[:1],
     )
     by = {s.controller: s for s in specs}
-    assert by["he_agpt"].he_agpt_config == (("lift_probe_rate", 1.5),)
-    assert by["no_adapt"].he_agpt_config == ()  # a baseline keeps its definition
+    assert by["grip_law"].law_config == (("lift_probe_rate", 1.5),)
+    assert by["no_adapt"].law_config == ()  # a baseline keeps its definition
     for bad, says in (
         ("no_such_field=1", "unknown field 'controller.no_such_field'"),
         ("lift_probe_rate=fast", "expected a number"),
@@ -223,10 +223,10 @@ def test_set_changes_he_agpt_config_only_and_is_validated() -> None:
 
 def test_a_set_field_reaches_the_he_agpt_controller() -> None:
     obj = load_builtin_objects("test")["perfume"]
-    spec = pour_spec(obj, "he_agpt", 0, rate_g_s=60.0, full_hold_s=0.3)
+    spec = pour_spec(obj, "grip_law", 0, rate_g_s=60.0, full_hold_s=0.3)
     plain = run_spec(spec)
     probed = run_spec(
-        dataclasses.replace(spec, he_agpt_config=(("lift_probe_rate", 1.5), ("probe_margin", 0.3)))
+        dataclasses.replace(spec, law_config=(("lift_probe_rate", 1.5), ("probe_margin", 0.3)))
     )
     assert plain["outcome"] == probed["outcome"] == "held"
     # The probe brings the first hold down from the touch plus the lift's boost.

@@ -208,7 +208,7 @@ def _raising_run(executor: Executor, tmp_path: Path) -> None:
 
     obj = load_builtin_objects("test")["perfume"]
     good = pour_spec(obj, "no_adapt", 0, rate_g_s=60.0, full_hold_s=0.3)
-    bad = pour_spec(obj, "he_agpt", 0, rate_g_s=60.0, models_dir=str(tmp_path / "none"))
+    bad = pour_spec(obj, "grip_law", 0, rate_g_s=60.0, models_dir=str(tmp_path / "none"))
     rows = run_all([good, bad], executor=executor)
     assert [r["key"] for r in rows] == [good.key(), bad.key()]
     assert "error" not in rows[0] and "error" in rows[1]
@@ -253,7 +253,7 @@ def _ray_worker_killed_mid_run() -> None:
     specs = [  # Table I pours of about a second each, long enough to be killed inside
         pour_spec(objs[name], c, 0, rate_g_s=20.0)
         for name in ("wine_bottle", "perfume")
-        for c in ("no_adapt", "he_agpt")
+        for c in ("no_adapt", "grip_law")
     ]
     killed: list[int] = []
     stop = threading.Event()
@@ -314,7 +314,7 @@ def _evaluation_on_both(tmp_path: Path) -> None:
         "--cases",
         "pull_impulse_2w",
         "--controllers",
-        "no_adapt,he_agpt",
+        "no_adapt,grip_law",
         "--pour-rate",
         "60",
         "--jobs",

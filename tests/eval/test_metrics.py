@@ -88,7 +88,7 @@ def test_suite_metrics_ratios_and_reaction() -> None:
     slip = np.zeros(400)
     slip[260:] = 0.4  # after the onset (tick 240)
     s = _series(command=command, slip_mm=slip)
-    spec = RunSpec("suite", "x", "he_agpt", obj, 0, window_s=(0.5, 2.0))
+    spec = RunSpec("suite", "x", "grip_law", obj, 0, window_s=(0.5, 2.0))
     m = suite_metrics(s, spec)
     assert m["success"] and not m["crushed"] and not m["dropped_before_onset"]
     # normal 2 N against a minimum of 1 N / (2 * 0.5) = 1 N
@@ -104,7 +104,7 @@ def test_a_drop_before_the_onset_is_told_apart() -> None:
     contact = np.arange(400) / 160.0 >= 0.4
     contact[200:] = False  # lost at 1.25 s, before the onset at 1.5 s
     s = _series(contact=contact)
-    m = suite_metrics(s, RunSpec("suite", "x", "he_agpt", obj, 0, window_s=(0.5, 2.0)))
+    m = suite_metrics(s, RunSpec("suite", "x", "grip_law", obj, 0, window_s=(0.5, 2.0)))
     assert not m["success"] and m["dropped"] and m["dropped_before_onset"]
 
 

@@ -60,7 +60,7 @@ def _suite(
 def _meta(placeholder: bool) -> dict[str, Any]:
     return {
         "command": "agpt-eval run --seeds 1",
-        "controllers": ["no_adapt", "he_agpt", "slip_servo", "expert"],
+        "controllers": ["no_adapt", "grip_law", "slip_servo", "expert"],
         "objects": "test",
         "seeds": 1,
         "suite_seeds": 1,
@@ -86,11 +86,11 @@ def _meta(placeholder: bool) -> dict[str, Any]:
 def _data(placeholder: bool = False) -> dict[str, Any]:
     runs = [
         _run("no_adapt", "wine_bottle", 120.0),
-        _run("he_agpt", "wine_bottle", 230.0),
+        _run("grip_law", "wine_bottle", 230.0),
         _run("slip_servo", "wine_bottle", 220.0),
         _run("expert", "wine_bottle", 240.0),
         _suite("no_adapt", "pull_ramp_1w", False, 5.0),
-        _suite("he_agpt", "pull_ramp_1w", True, 1.5),
+        _suite("grip_law", "pull_ramp_1w", True, 1.5),
         _suite("slip_servo", "pull_ramp_1w", True, 3.0),
         _suite("expert", "pull_ramp_4w", False, 1.2, below=False),
     ]
@@ -100,7 +100,7 @@ def _data(placeholder: bool = False) -> dict[str, Any]:
         "seed": 0,
         "friction": 0.6,
         "series": {
-            "he_agpt": {
+            "grip_law": {
                 "t_s": t,
                 "normal_n": [0, 2, 3, 4],
                 "load_n": [0, 1, 1.5, 2],
@@ -139,7 +139,7 @@ def test_report_files_from_a_small_result_set(tmp_path: Path) -> None:
 
 def test_unmet_lines_say_by_how_much(tmp_path: Path) -> None:
     data = _data()
-    data["runs"][1]["held_g"] = 150.0  # he-AGPT: gain 1.25 < 1.44, 62 % of the limit
+    data["runs"][1]["held_g"] = 150.0  # grip law: gain 1.25 < 1.44, 62 % of the limit
     data = build_report_data(data["runs"], data["meta"], data["typical"])
     acc = {a["id"]: a for a in data["acceptance"]}
     assert acc["gain"]["met"] is False and "1.25" in acc["gain"]["detail"]

@@ -109,7 +109,7 @@ def _series(n: int, slip_mm: np.ndarray, dropped: np.ndarray | None = None) -> S
 
 def test_a_run_that_slides_6_mm_without_falling_is_a_near_drop() -> None:
     obj = load_builtin_objects("test")["ink"]
-    spec = RunSpec("suite", "x", "he_agpt", obj, 0, window_s=(0.5, 2.0))
+    spec = RunSpec("suite", "x", "grip_law", obj, 0, window_s=(0.5, 2.0))
     n = 600
     t = np.arange(n) / 160.0
     slide = np.clip((t - 1.6) * 10.0, 0.0, 6.0)  # 6 mm from the onset on, then at rest
@@ -171,19 +171,19 @@ def test_economy_against_the_bound_pairs_runs_by_object_case_and_seed() -> None:
         _run("truth_bound", "a", "pull", 1, 2.0),
         _run("truth_bound", "a", "press", 0, 4.0),
         _run("truth_bound", "b", "pull", 0, 1.0),
-        _run("he_agpt", "a", "pull", 1, 3.0),  # 1.5x its own pair (not 3x seed 0's)
-        _run("he_agpt", "a", "press", 0, 4.0),  # 1.0x
-        _run("he_agpt", "a", "pull", 0, 9.0, dropped=True),  # left out, counted
-        _run("he_agpt", "b", "pull", 0, 2.0),  # 2.0x
-        _run("he_agpt", "b", "vibration", 0, 2.0),  # no bound run: unpaired
+        _run("grip_law", "a", "pull", 1, 3.0),  # 1.5x its own pair (not 3x seed 0's)
+        _run("grip_law", "a", "press", 0, 4.0),  # 1.0x
+        _run("grip_law", "a", "pull", 0, 9.0, dropped=True),  # left out, counted
+        _run("grip_law", "b", "pull", 0, 2.0),  # 2.0x
+        _run("grip_law", "b", "vibration", 0, 2.0),  # no bound run: unpaired
     ]
-    e = economy_vs_bound(runs, "he_agpt")
+    e = economy_vs_bound(runs, "grip_law")
     assert e["per_object"] == {"a": 1.25, "b": 2.0}
     assert e["mean"] == pytest.approx(1.625) and e["worst_object"] == "b" and e["worst"] == 2.0
     assert e["runs"] == 3 and e["left_out_dropped"] == 1 and e["unpaired"] == 1
     edge = [
         _run("truth_bound", "tea", "pull", 0, 1.0, load_class="knife_edge", outcome="held"),
-        _run("he_agpt", "tea", "pull", 0, 1.0, load_class="knife_edge", outcome="dropped"),
+        _run("grip_law", "tea", "pull", 0, 1.0, load_class="knife_edge", outcome="dropped"),
     ]
-    rows = knife_edge(runs + edge, ["he_agpt", "truth_bound"])
-    assert len(rows) == 1 and rows[0]["controllers"]["he_agpt"]["outcome"] == "dropped"
+    rows = knife_edge(runs + edge, ["grip_law", "truth_bound"])
+    assert len(rows) == 1 and rows[0]["controllers"]["grip_law"]["outcome"] == "dropped"

@@ -45,7 +45,7 @@ def test_an_evaluation_run_uses_its_specs_sensor(monkeypatch: pytest.MonkeyPatch
         built.append((self.skin_config, self.tactile_config))
 
     monkeypatch.setattr(world_mod.SimWorld, "__init__", spy)
-    spec = protocol.pour_spec(find_object("test", "ink"), "he_agpt", seed=0, rate_g_s=20.0)
+    spec = protocol.pour_spec(find_object("test", "ink"), "grip_law", seed=0, rate_g_s=20.0)
     spec = dataclasses.replace(spec, max_duration_s=0.1, sensor="noise_x2")
     protocol.run_spec(spec)
     assert built and built[0][0].noise_counts == 2 * SkinConfig().noise_counts
