@@ -13,9 +13,10 @@ lift) on the shipped models, a summary on the terminal and a PNG of the episode.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import signal
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING
@@ -27,6 +28,7 @@ from agpt.hardware.errors import HardwareError
 
 if TYPE_CHECKING:
     from agpt.control.loop import Controller
+    from agpt.control.runlog_io import RunLogWriter
     from agpt.control.viz import DisturbanceSpan, LiveView
 
 log = logging.getLogger("agpt.cli.controller")  # not __name__: "__main__" under python -m
@@ -62,6 +64,20 @@ def _parser() -> argparse.ArgumentParser:
         "--config", type=Path, help="TOML file with a [controller] table (docs/controller.md)"
     )
     p.add_argument("--no-adapt", action="store_true", help="hold only: no adaptation (baseline)")
+    p.add_argument(
+        "--grip",
+        choices=("law", "learned"),
+        default="law",
+        help="law: the hand-written grip law; learned: the learned grip (models/"
+        "learned_grip.safetensors inside its safety shell, docs/controller.md)",
+    )
+    p.add_argument(
+        "--takeover",
+        action="store_true",
+        help="with --grip learned: the operator takes the grip over from the terminal (f / s "
+        "firmer / softer, h hand back, x slipped, q quit); the takeovers are marks in the run "
+        "log for agpt-dataset build (agpt.demo.takeover; agpt-teleop --policy)",
+    )
     # The defaults show the whole cycle on the simulator: the wine bottle is filled (4.4 s at
     # 25 g/s) and placed: approach, initial grasp, lift, hold, adapt, hold, release, "placed".
     p.add_argument("--duration", type=float, default=16.0, help="episode length in seconds")
@@ -90,6 +106,12 @@ def _parser() -> argparse.ArgumentParser:
         f"for 3 s; default {DEFAULT_PULL_WEIGHTS:g}x the empty object's weight, 0 = none)",
     )
     sim.add_argument("--seed", type=int, default=0, help="the simulated world's seed")
+    sim.add_argument(
+        "--speed-factor",
+        type=float,
+        default=1.0,
+        help="with --takeover: simulated seconds per wall second (a person reacts in wall time)",
+    )
     hw = p.add_argument_group("hardware")
     hw.add_argument("--gripper-port", help="serial port of the EG2 gripper (RS-485 adapter)")
     hw.add_argument("--tactile-port", help="serial port of the tactile board")
@@ -159,9 +181,15 @@ def _main(args: argparse.Namespace) -> int:
         cfg = load_config(args.config) if args.config else ControllerConfig()
         if args.no_adapt:
             cfg = cfg.replace(adapt=False)
-        from agpt.control.episode import load_engine
+        if args.takeover and args.grip != "learned":
+            raise ValueError("--takeover corrects the learned grip: give --grip learned too")
+        from agpt.control.episode import LEARNED_GRIP_FILE, load_engine
 
-        engine = load_engine(args.models)
+        policy_file = ""
+        if args.grip == "learned":
+            cfg = cfg.replace(grip_mode="policy")
+            policy_file = LEARNED_GRIP_FILE
+        engine = load_engine(args.models, policy_file)
         if args.backend == "sim":
             return _run_sim(args, cfg, engine)
         return _run_hw(args, cfg, engine)
@@ -245,17 +273,14 @@ def _run_sim(args: argparse.Namespace, cfg: ControllerConfig, engine: object) ->
     )
     _install_sigint(ctrl)
     viz = _viz(args, ctrl)
-    mode = "adapt" if cfg.adapt else "hold"
+    mode = ("learned" if args.grip == "learned" else "adapt") if cfg.adapt else "hold"
     name = f"sim_{args.object}_{mode}_seed{args.seed}"
     from agpt.control.runlog_io import RunLogWriter
 
     # The log is written while the episode runs (a crash loses at most half a second).
-    with RunLogWriter(ctrl, args.out / name, object_name=args.object, seed=args.seed) as writer:
-        summary = ctrl.run(
-            args.duration,
-            release_at_s=_release_at(args),
-            stop=lambda c: getattr(c, "_interrupted", False),
-        )
+    writer = RunLogWriter(ctrl, args.out / name, object_name=args.object, seed=args.seed)
+    with writer, _takeover(args, ctrl, writer) as stop:
+        summary = ctrl.run(args.duration, release_at_s=_release_at(args), stop=stop)
     if viz is not None:
         viz.close()
     from agpt.control.viz import disturbance_spans, first_hold_s
@@ -341,11 +366,14 @@ def _run_hw(args: argparse.Namespace, cfg: ControllerConfig, engine: object) -> 
     try:
         with RunLogWriter(ctrl, args.out / name, source="hw") as writer:
             try:
-                summary = ctrl.run(
-                    args.duration,
-                    release_at_s=None if not args.release_at else backend.now_s() + args.release_at,
-                    stop=stop,
-                )
+                with _takeover(args, ctrl, writer) as operator_stop:
+                    summary = ctrl.run(
+                        args.duration,
+                        release_at_s=None
+                        if not args.release_at
+                        else backend.now_s() + args.release_at,
+                        stop=lambda c: stop(c) or operator_stop(c),
+                    )
             finally:
                 backend.close()  # the last safe command goes out here, if the port allows
             summary.link = backend.link_stats()
@@ -366,6 +394,40 @@ def _run_hw(args: argparse.Namespace, cfg: ControllerConfig, engine: object) -> 
         )
         return 3
     return rc
+
+
+@contextlib.contextmanager
+def _takeover(
+    args: argparse.Namespace, ctrl: Controller, writer: RunLogWriter
+) -> Iterator[Callable[[Controller], bool]]:
+    """With ``--takeover``: the operator's keys on the learned grip while the run goes on
+    (agpt.demo.takeover), its marks into the episode's meta.json entry. Yields the run's stop
+    test (Ctrl-C, and ``q`` with a takeover)."""
+
+    def interrupted(c: Controller) -> bool:
+        return bool(getattr(c, "_interrupted", False))
+
+    if not args.takeover:
+        yield interrupted
+        return
+    import sys
+
+    from agpt.demo.takeover import Takeover
+    from agpt.demo.teleop_keys import cbreak_terminal
+
+    fd = sys.stdin.fileno()
+    with cbreak_terminal(fd):
+        pace = args.speed_factor if args.backend == "sim" else None
+        op = Takeover(ctrl, fd, sys.stdout, writer.path, pace=pace)
+        ctrl.on_tick.append(op.on_tick)
+        op.start()
+        try:
+            yield lambda c: interrupted(c) or op.stop_requested(c)
+        finally:
+            marks = op.stop()
+            ctrl.on_tick.remove(op.on_tick)
+            writer.episode_info["marks"] = [m.as_json() for m in marks]
+            print(f"takeovers: {op.takeovers}, marks: {len(marks)}")
 
 
 def _viz(args: argparse.Namespace, ctrl: Controller) -> LiveView | None:

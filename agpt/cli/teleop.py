@@ -4,6 +4,11 @@
     agpt-teleop --sim spice_jar --out runs/demo1
     agpt-teleop --gripper-port /dev/ttyUSB0 --tactile-port /dev/ttyACM0 --object cup \
         --out runs/hw-demo1
+
+With ``--policy`` the learned grip runs the whole cycle and the operator corrects it: the force
+keys take the grip over, ``h`` hands it back (human-gated DAgger, :mod:`agpt.demo.takeover`).
+That is ``agpt-controller --grip learned --takeover`` with these options; the run log goes into
+a directory under ``--out``.
 """
 
 from __future__ import annotations
@@ -79,6 +84,16 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     p.add_argument("--overwrite", action="store_true", help="replace a run log already at --out")
+    p.add_argument(
+        "--policy",
+        action="store_true",
+        help="run the learned grip and correct it: f / s take the grip over, h hands it back "
+        "(agpt.demo.takeover; agpt-controller --grip learned --takeover)",
+    )
+    p.add_argument("--models", type=Path, help="with --policy: the models directory")
+    p.add_argument(
+        "--config", type=Path, help="with --policy: the controller's TOML (docs/controller.md)"
+    )
     hw = p.add_argument_group("hardware")
     hw.add_argument("--gripper-port", help="gripper serial port (RS-485 adapter)")
     hw.add_argument("--tactile-port", help="tactile board serial port")
@@ -95,6 +110,9 @@ def _parser() -> argparse.ArgumentParser:
     hw.add_argument("--gripper-timeout-ms", type=float, default=40.0, help="reply timeout")
     hw.add_argument("--gripper-retries", type=int, default=2, help="retries per call")
     hw.add_argument("--gripper-budget-ms", type=float, default=130.0, help="wall-time cap per call")
+    hw.add_argument(
+        "--object-width-mm", type=float, help="with --policy: the object's width (pre-grasp)"
+    )
     add_logging_args(p)
     return p
 
@@ -104,6 +122,10 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if bool(args.sim) == bool(args.gripper_port):
         p.error("give either --sim OBJECT or --gripper-port/--tactile-port")
+    if args.policy:
+        from agpt.cli import controller
+
+        return controller.main(_policy_argv(args))
     with command_logging("agpt-teleop", args):
         try:
             summary = _run_sim(p, args) if args.sim else _run_hw(p, args)
@@ -116,6 +138,38 @@ def main(argv: list[str] | None = None) -> int:
         f"demonstration(s), {summary['marks']} mark(s)"
     )
     return 0
+
+
+def _policy_argv(args: argparse.Namespace) -> list[str]:
+    """``agpt-controller`` options for ``--policy``: the learned grip with the takeover."""
+    argv = ["--grip", "learned", "--takeover", "--out", str(args.out)]
+    for flag, path in (("--models", args.models), ("--config", args.config)):
+        if path is not None:
+            argv += [flag, str(path)]
+    if args.duration is not None:
+        argv += ["--duration", f"{args.duration:g}"]
+    if args.sim:
+        return [
+            *argv, "--object", args.sim, "--objects", args.objects, "--seed", str(args.seed),
+            "--speed-factor", f"{args.speed_factor:g}",
+        ]  # fmt: skip
+    argv += [
+        "--backend", "hw", "--gripper-port", args.gripper_port,
+        "--tactile-port", args.tactile_port or "", "--profile", args.profile,
+        "--slave-id", str(args.slave_id), "--gripper-baud", str(args.gripper_baud),
+        "--tactile-baud", str(args.tactile_baud),
+        "--gripper-timeout-ms", f"{args.gripper_timeout_ms:g}",
+        "--gripper-retries", str(args.gripper_retries),
+        "--gripper-budget-ms", f"{args.gripper_budget_ms:g}",
+    ]  # fmt: skip
+    for flag, value in (
+        ("--max-force-n", args.max_force_n),
+        ("--arm-port", args.arm_port),
+        ("--object-width-mm", args.object_width_mm),
+    ):
+        if value is not None:
+            argv += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
+    return argv
 
 
 def _run_sim(p: argparse.ArgumentParser, args: argparse.Namespace) -> dict[str, Any]:

@@ -120,7 +120,9 @@ class RunLogWriter:
             extra_columns=CONTROLLER_COLUMNS,
             sim=self._sim,
             overwrite=True,
-            info={"writer": WRITER},
+            # max_force_n: what the dataset builder reads for label.dforce_n (a run corrected
+            # by a person, agpt.demo.takeover, is a demonstration).
+            info={"writer": WRITER, "max_force_n": ctrl.shell.max_force_n},
             **meta,
         )
         self.recorder.meta["controller"] = run_meta(ctrl, object_width_mm=object_width_mm)
@@ -145,6 +147,8 @@ class RunLogWriter:
         self._anchor_shift = ctrl.log.f64["shell.anchor_shift_mm"]
         self._grip_x = ctrl.features.policy_x if ctrl.features.layout.grip else None
         ctrl.on_tick.append(self._after_tick)
+        #: What the episode's meta.json entry gets at the close (e.g. a takeover's ``marks``).
+        self.episode_info: dict[str, Any] = {}
 
     def _after_tick(self, ctrl: Controller) -> None:
         """Real-time: after the row of the tick just run (row n - 1)."""
@@ -202,7 +206,7 @@ class RunLogWriter:
         self._closed = True
         self._stop_thread()
         self.write_pending(final=True)
-        self.recorder.end_episode()
+        self.recorder.end_episode(**self.episode_info)
         self.recorder.close()
         return self.path
 

@@ -131,7 +131,13 @@ BASE_COLUMNS: tuple[Column, ...] = (
 #: Labels known to demonstrators and the dataset builder (defaults = unknown).
 LABEL_COLUMNS: tuple[Column, ...] = (
     _c("label.stable", "int8", "", "1 stable, 0 unstable (to drop), -1 unknown", -1),
-    _c("label.segment", "string", "", "grasp | drop | hold | adapt | '' (see docs/data.md)", ""),
+    _c(
+        "label.segment",
+        "string",
+        "",
+        "grasp | drop | hold | adapt | takeover | '' (docs/data.md)",
+        "",
+    ),
     _c("label.target_opening", "int16", "0..1000", "opening of the stable hold, -1 unknown", -1),
     _c("label.dtheta", "float32", "0..1000", "expert correction: action - measured opening", NAN),
     _c(

@@ -216,6 +216,7 @@ class DatasetBuilder:
             "drop": cfg.points_unstable,
             "hold": cfg.points_held,
             "adapt": cfg.points_adaptation,
+            "takeover": cfg.points_adaptation,
         }
         for name, a, b in found.spans:
             tally.seg_lengths[name].append(b - a + 1)
@@ -237,7 +238,8 @@ class DatasetBuilder:
             if name == "drop":
                 picks["stability"].append(select_points(a, b, cfg.points_unstable))
         for name, a, b in found.spans:
-            if name == "adapt":
+            if name in ("adapt", "takeover"):
+                # A person's correction of a running learned grip is an adaptation label too.
                 picks["adaptation"].append(select_points(a, b, cfg.points_adaptation))
         for set_name in SETS:
             if set_name not in picks:

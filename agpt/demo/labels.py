@@ -24,14 +24,18 @@ Marks (``kind``, the tick ``frame`` it refers to, ``source``):
 ``unstable``       ticks ``frame`` .. ``end_frame`` of a hold where the object slid (a
                    confirmed slip suggestion; truth in simulated trials): unstable there
 ``discard``        this demonstration is not used (key ``k``)
+``takeover``       ticks ``frame`` .. ``end_frame`` of a hold where a person set the grip over
+                   a running learned grip (``agpt-teleop --policy``, agpt.demo.takeover):
+                   ``action.force`` there is the person's correction
 =================  =========================================================================
 
 Segments, in the order they are written to ``label.segment`` (a later one shows over an
 earlier one): ``grasp`` = the last ``contact`` at or before the ``stable`` mark .. that mark;
 ``hold`` = ``lifted`` .. the last tick (when there is a grasp, ``lifted`` after it and at least
 one tick after it); ``adapt`` = each ``disturb_start`` .. its ``disturb_end`` + ``settle_s``
-(clipped to the episode; only with a grasp); or, when the episode has a ``slipped`` mark, only
-``drop`` = the last ``contact`` at or before it .. the mark.
+(clipped to the episode; only with a grasp); ``takeover`` = each ``takeover`` mark's ticks
+within the hold; or, when the episode has a ``slipped`` mark, only ``drop`` = the last
+``contact`` at or before it .. the mark.
 """
 
 from __future__ import annotations
@@ -57,14 +61,20 @@ MARK_KINDS: dict[str, str] = {
     "slipped": "slipped / dropped [x, or a confirmed drop suggestion]: a drop segment",
     "unstable": "the object slid over these ticks of the hold (a confirmed slip suggestion)",
     "discard": "do not use this demonstration [k]",
+    "takeover": "a person set the grip over these ticks of a running learned grip [f, s]",
 }
+#: Marks that cover ticks ``frame`` .. ``end_frame`` (the others are a moment).
+SPAN_KINDS = ("unstable", "takeover")
 #: Who made a mark.
 MARK_SOURCES = ("key", "sensor", "suggestion", "truth")
 #: Marks that segment an episode (``contact`` alone does not).
-SEGMENTING = ("stable", "slipped", "disturb_start", "disturb_end", "lifted", "unstable", "discard")
+SEGMENTING = (
+    "stable", "slipped", "disturb_start", "disturb_end", "lifted", "unstable", "discard",
+    "takeover",
+)  # fmt: skip
 #: How long after a disturbance ends its adapt segment goes on (the settle of the protocol).
 SETTLE_S = 0.3
-SEGMENT_ORDER = ("grasp", "hold", "adapt", "drop")
+SEGMENT_ORDER = ("grasp", "hold", "adapt", "takeover", "drop")
 #: A log's sidecar: one JSON line ``{"episode_index": e, "marks": [...]}`` per change, written as
 #: the marks are made (agpt-teleop), so a recording whose meta.json never got its episode entry
 #: (kill -9) keeps them; meta.json's episode entries win where they have marks.
@@ -83,7 +93,7 @@ class Mark:
     kind: str
     frame: int
     source: str = "key"
-    end_frame: int | None = None  # ``unstable`` only: the last tick of the interval
+    end_frame: int | None = None  # span kinds only (SPAN_KINDS): the last tick of the interval
     note: str = ""
 
     def __post_init__(self) -> None:
@@ -91,10 +101,13 @@ class Mark:
             raise MarkError(f"unknown mark kind {self.kind!r} (known: {', '.join(MARK_KINDS)})")
         if self.source not in MARK_SOURCES:
             raise MarkError(f"mark {self.kind!r}: unknown source {self.source!r}")
-        if (self.end_frame is None) != (self.kind != "unstable"):
-            raise MarkError(f"mark {self.kind!r}: end_frame is for 'unstable' marks only")
+        if (self.end_frame is None) == (self.kind in SPAN_KINDS):
+            raise MarkError(
+                f"mark {self.kind!r}: end_frame is for {' and '.join(SPAN_KINDS)} marks only, "
+                "and they need one"
+            )
         if self.end_frame is not None and self.end_frame < self.frame:
-            raise MarkError(f"mark 'unstable' ends ({self.end_frame}) before it starts")
+            raise MarkError(f"mark {self.kind!r} ends ({self.end_frame}) before it starts")
 
     def as_json(self) -> dict[str, Any]:
         d: dict[str, Any] = {"kind": self.kind, "frame": int(self.frame), "source": self.source}
@@ -217,7 +230,7 @@ def segments_from_marks(
             "demonstration (undo a mark with z, or start the next demonstration with t)"
         )
     if not by["stable"]:
-        if by["disturb_start"] or by["lifted"] or by["unstable"]:
+        if by["disturb_start"] or by["lifted"] or by["unstable"] or by["takeover"]:
             seg.notes.append("no 'stable' (grasp holds) mark: its other marks are not used")
         return seg
     b = by["stable"][0].frame
@@ -253,6 +266,12 @@ def segments_from_marks(
             seg.notes.append(f"'unstable' {m.frame}..{m.end_frame} outside the hold: not used")
             continue
         seg.unstable.append((max(m.frame, hold[0]), min(m.end_frame, hold[1])))
+    for m in by["takeover"]:
+        assert m.end_frame is not None
+        if hold is None or m.end_frame < hold[0] or m.frame > hold[1]:
+            seg.notes.append(f"'takeover' {m.frame}..{m.end_frame} outside the hold: not used")
+            continue
+        seg.spans.append(("takeover", max(m.frame, hold[0]), min(m.end_frame, hold[1])))
     return seg
 
 

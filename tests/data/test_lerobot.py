@@ -492,7 +492,7 @@ def test_a_dataset_written_by_lerobots_writer_builds_and_trains(
 
 
 def test_a_controller_run_exports_and_reads_back_exactly(tmp_path: Path) -> None:
-    """agpt-controller's run log (no marks, its own core.* fsm.* timing.* columns, no force
+    """agpt-controller's run log (no marks, its own core.* fsm.* timing.* columns, the force
     scale recorded): exported, every column of every row reads back as the log has it."""
     from agpt.cli.controller import main as controller_main
 
@@ -503,13 +503,13 @@ def test_a_controller_run_exports_and_reads_back_exactly(tmp_path: Path) -> None
     assert dataset_main(["export", "--logs", str(run), "--out", str(ex), "--quiet"]) == 0
     info = _info(ex)
     assert "core.score" in info["features"] and "fsm.state" in info["features"]
-    assert info["robot_type"] == "eg2-sim" and "max_force_n" not in info["agpt"]
+    assert info["robot_type"] == "eg2-sim" and info["agpt"]["max_force_n"] == 20.0
     log = read_log(run)
     back = read_lerobot(ex)
     assert back.table.column_names == log.table.column_names
     assert differing(log.table, back.table, nullable=False) == []
     (entry,) = back.meta["episodes"]
-    assert entry["marks"] == [] and "max_force_n" not in entry
+    assert entry["marks"] == [] and entry["max_force_n"] == 20.0
     assert entry["task"] == f"hold the {log.meta['object']}"
     # Built, it is refused as its log is: nothing says where a grasp held.
     assert dataset_main(["build", "--logs", str(ex), "--out", str(tmp_path / "o"), "--quiet"]) == 2

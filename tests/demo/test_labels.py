@@ -97,8 +97,10 @@ def test_mark_checks_and_json() -> None:
         Mark("grasp", 3)
     with pytest.raises(MarkError, match="unknown source"):
         Mark("stable", 3, "oracle")
-    with pytest.raises(MarkError, match="end_frame is for 'unstable'"):
+    with pytest.raises(MarkError, match="end_frame is for unstable and takeover"):
         Mark("unstable", 3)
+    with pytest.raises(MarkError, match="end_frame is for"):
+        Mark("stable", 3, end_frame=5)
     with pytest.raises(MarkError, match="bad mark"):
         marks_from_json([{"frame": 3}])
     m = Mark("unstable", 3, "truth", end_frame=9, note="n")
