@@ -3,6 +3,7 @@ corrections come out of agpt-dataset build as adaptation labels (agpt.demo.takeo
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import select
@@ -74,7 +75,7 @@ def drive(argv: list[str], keys: list[tuple[bytes, bytes, float]], cwd: Path) ->
     return text
 
 
-def check_takeover_log(run: Path, tmp_path: Path) -> None:
+def check_takeover_log(run: Path, tmp_path: Path) -> Path:
     """The log's takeover mark covers ticks where the grip is the operator's, and the dataset
     built from the log has them as a takeover segment in the adaptation set."""
     log = read_log(run)
@@ -105,6 +106,17 @@ def check_takeover_log(run: Path, tmp_path: Path) -> None:
     adaptation = read_log(out / "adaptation").table
     frames = set(adaptation.column("frame_index").to_pylist())
     assert frames & set(range(tk["frame"], tk["end_frame"] + 1))
+    # What agpt-train dagger --corrections takes from the set: windows ending on takeover
+    # ticks, the person's grip (N) as the label, over the anchor the policy read.
+    from agpt.eval.dagger import correction_windows
+
+    w, y, kind, keep, anchor = correction_windows(out, window_steps=16, every=1)
+    n_taken = tk["end_frame"] - tk["frame"] + 1
+    assert w.shape == (n_taken, 16, 4) and (kind == 1).all()
+    scale = float(log.meta["info"]["max_force_n"]) / 1000.0
+    np.testing.assert_allclose(y, force[tk["frame"] : tk["end_frame"] + 1] * scale)
+    assert (anchor > 0.0).all() and np.isfinite(keep).all()
+    return out
 
 
 def test_teleop_policy_on_the_simulator(tmp_path: Path) -> None:
@@ -119,7 +131,25 @@ def test_teleop_policy_on_the_simulator(tmp_path: Path) -> None:
         tmp_path,
     )
     assert "takeovers: 1" in text, text[-2000:]
-    check_takeover_log(out / "sim_wine_bottle_learned_seed0", tmp_path)
+    data = check_takeover_log(out / "sim_wine_bottle_learned_seed0", tmp_path)
+    # The corrections join a DAgger run's set (one round on one light object).
+    from agpt.eval.dagger import DaggerConfig, correction_windows, run_dagger
+    from agpt.executors import ProcessExecutor
+    from tests.eval.test_dagger import ONE_OBJECT
+
+    objects = tmp_path / "one.toml"
+    objects.write_text(ONE_OBJECT)
+    # every=1: every labelled tick a window (with every > 1 the sampling's phase follows the
+    # group index, which the corrections shift).
+    base = DaggerConfig(rounds=1, objects=str(objects), cases=("pull_ramp_1w",), epochs=1, every=1)
+    sizes = []
+    for cfg in (base, dataclasses.replace(base, corrections=(str(data),))):
+        with ProcessExecutor(2, start_method="fork") as ex:
+            work = tmp_path / f"work{len(sizes)}"
+            summary = run_dagger(cfg, tmp_path / "models", work, executor=ex, quiet=True)
+        sizes.append(summary["rounds"][0]["set_size"])
+    taken = len(correction_windows(data, base.window_steps, 1)[1])
+    assert sizes[1] == sizes[0] + taken and taken > 0, sizes
 
 
 @pytest.mark.slow
