@@ -96,6 +96,11 @@ class GripLaw:
         #: less load than the grip holds for (a pull or a press has ended).
         self.easing = False
 
+    def restart_fit(self) -> None:
+        """Real-time. Forget the limit-load fit's points (not the cap they gave): the wall is
+        loaded again from an eased grip, a new force-squeeze curve."""
+        self._restart_fit()
+
     def _restart_fit(self) -> None:
         """Real-time. Forget the limit-load fit's points (not the cap they gave)."""
         self._anchor_opening = -1.0  # the opening at the first point (x = 0)

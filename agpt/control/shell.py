@@ -24,7 +24,8 @@ insists on, and nothing else:
 * **the sensed crush cap**: the limit-load fit of the wall's force-squeeze curve
   (:meth:`agpt.control.grip.GripLaw.observe_wall`), from what the fingers feel, never from the
   catalog. Past the highest force a wall that gives has carried, the set-point rises at
-  ``policy_wall_rise_n_s`` so that the fit sees the curve bend before the grip gets there;
+  ``policy_wall_rise_n_s`` so that the fit sees the curve bend before the grip gets there; the
+  fit's points start again where the probe ends (the eased wall is loaded along a new curve);
 * **rate limits**: up at ``policy_rise_n_s`` (a slip is answered within a few ticks), down at
   ``grip_fall_n_s`` (a policy that asks for less eases the object down, it does not let go);
 * **a rise is confirmed** while the skin is still: the set-point rises only to the least of
@@ -106,6 +107,10 @@ class GripShell:
         """Real-time. The anchor is the force read now (at least the probe's floor); the
         policy's asks start from the present set-point."""
         self.probing = False
+        # From the eased grip the wall is loaded again, along a curve of its own: the initial
+        # grasp's points, taken before the ease, with the new ones bend the fit's parabola
+        # early: the cap they gave stopped the milk bottle's pours well below its crush force.
+        self.crush.restart_fit()
         self.anchor_n = max(force_n, PROBE_FLOOR_FRACTION * self.cfg.grip_min_n)
         self.anchor_shift_mm = shift_mm
         for k in range(CONFIRM_TICKS):

@@ -115,6 +115,21 @@ def test_the_probe_eases_until_the_skin_shows_a_slip_the_floor_or_the_lifts_end(
     assert shell.force_n == pytest.approx(max(caught, cfg.grip_min_n))
 
 
+def test_the_crush_fit_starts_again_from_the_eased_grip() -> None:
+    """The initial grasp's force-squeeze points are dropped when the probe ends: the wall is
+    loaded again from the eased grip along another curve (a fit over both bent early)."""
+    cfg = ControllerConfig(grip_mode="policy").replace(policy_probe_rate=2.0)
+    shell = GripShell(cfg, max_force_n=20.0, stroke_mm=70.0)
+    for k in range(12):  # the initial grasp squeezes a giving wall: 1 unit per 0.05 N
+        force = 0.3 + 0.05 * k
+        shell.watch(600.0 - k, force, force)
+    assert shell.crush._n_points >= 6
+    shell.start(0.85)
+    while shell.probing:
+        shell.update(float("nan"), 611.0, shell.force_n, lifting=True)
+    assert shell.crush._n_points == 0 and shell.crush.cap_n == shell.max_force_n
+
+
 def test_a_rise_passes_at_once_while_the_skin_shows_a_slip() -> None:
     cfg = ControllerConfig(grip_mode="policy")
     shell = _shell()
