@@ -67,9 +67,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--grip",
         choices=("law", "learned"),
-        default="law",
         help="law: the hand-written grip law; learned: the learned grip (models/"
-        "learned_grip.safetensors inside its safety shell, docs/controller.md)",
+        "learned_grip.safetensors inside its safety shell, docs/controller.md); default: "
+        "the config's grip_mode (the law)",
     )
     p.add_argument(
         "--takeover",
@@ -181,15 +181,14 @@ def _main(args: argparse.Namespace) -> int:
         cfg = load_config(args.config) if args.config else ControllerConfig()
         if args.no_adapt:
             cfg = cfg.replace(adapt=False)
-        if args.takeover and args.grip != "learned":
+        if args.grip is not None:
+            cfg = cfg.replace(grip_mode="policy" if args.grip == "learned" else "force")
+        if args.takeover and cfg.grip_mode != "policy":
             raise ValueError("--takeover corrects the learned grip: give --grip learned too")
         from agpt.control.episode import LEARNED_GRIP_FILE, load_engine
 
-        policy_file = ""
-        if args.grip == "learned":
-            cfg = cfg.replace(grip_mode="policy")
-            policy_file = LEARNED_GRIP_FILE
-        engine = load_engine(args.models, policy_file)
+        # The learned grip's policy file, also for a config that asks for grip_mode "policy".
+        engine = load_engine(args.models, LEARNED_GRIP_FILE if cfg.grip_mode == "policy" else "")
         if args.backend == "sim":
             return _run_sim(args, cfg, engine)
         return _run_hw(args, cfg, engine)
@@ -273,8 +272,12 @@ def _run_sim(args: argparse.Namespace, cfg: ControllerConfig, engine: object) ->
     )
     _install_sigint(ctrl)
     viz = _viz(args, ctrl)
-    mode = ("learned" if args.grip == "learned" else "adapt") if cfg.adapt else "hold"
+    mode = ("learned" if cfg.grip_mode == "policy" else "adapt") if cfg.adapt else "hold"
     name = f"sim_{args.object}_{mode}_seed{args.seed}"
+    if args.takeover:  # a person's corrections: never over an earlier session's
+        import time
+
+        name += time.strftime("_%Y%m%d_%H%M%S")
     from agpt.control.runlog_io import RunLogWriter
 
     # The log is written while the episode runs (a crash loses at most half a second).
@@ -410,12 +413,15 @@ def _takeover(
     if not args.takeover:
         yield interrupted
         return
+    import os
     import sys
 
     from agpt.demo.takeover import Takeover
     from agpt.demo.teleop_keys import cbreak_terminal
 
     fd = sys.stdin.fileno()
+    if not os.isatty(fd):
+        raise ValueError("--takeover reads the operator's keys from a terminal: stdin is not one")
     with cbreak_terminal(fd):
         pace = args.speed_factor if args.backend == "sim" else None
         op = Takeover(ctrl, fd, sys.stdout, writer.path, pace=pace)

@@ -7,8 +7,8 @@
 
 With ``--policy`` the learned grip runs the whole cycle and the operator corrects it: the force
 keys take the grip over, ``h`` hands it back (human-gated DAgger, :mod:`agpt.demo.takeover`).
-That is ``agpt-controller --grip learned --takeover`` with these options; the run log goes into
-a directory under ``--out``.
+That is ``agpt-controller --grip learned --takeover`` with these options (``--duration``: its
+16 s by default); each run's log goes into a new directory under ``--out``.
 """
 
 from __future__ import annotations
@@ -125,6 +125,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.policy:
         from agpt.cli import controller
 
+        if args.grasp_height_mm or args.overwrite or (args.object and not args.sim):
+            p.error(
+                "--policy runs the controller's own cycle: no --grasp-height-mm, --overwrite "
+                "(each run gets a new directory under --out) or --object (on hardware the run "
+                "log names no object)"
+            )
+
         return controller.main(_policy_argv(args))
     with command_logging("agpt-teleop", args):
         try:
@@ -143,6 +150,9 @@ def main(argv: list[str] | None = None) -> int:
 def _policy_argv(args: argparse.Namespace) -> list[str]:
     """``agpt-controller`` options for ``--policy``: the learned grip with the takeover."""
     argv = ["--grip", "learned", "--takeover", "--out", str(args.out)]
+    argv += ["-v"] * args.verbose + ["-q"] * args.quiet
+    if args.log_file is not None:
+        argv += ["--log-file", str(args.log_file)]
     for flag, path in (("--models", args.models), ("--config", args.config)):
         if path is not None:
             argv += [flag, str(path)]

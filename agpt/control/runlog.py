@@ -46,6 +46,8 @@ CONTROLLER_COLUMNS: tuple[Column, ...] = (
     # and the raw cue, what rebuilds its inputs offline (agpt.features.features_from_log).
     Column("shell.anchor_n", "float64", "N", "the learned grip's anchor force, NaN = not used"),
     Column("shell.anchor_shift_mm", "float64", "mm", "the load cue at the anchor, NaN = not used"),
+    # A person's ask over the learned grip (agpt.demo.takeover): the label of a correction.
+    Column("shell.teacher_n", "float64", "N", "an operator's or teacher's ask, NaN = the policy's"),
     *(
         Column(f"timing.{s}_us", "float32", "us", f"time of the {s} stage of the tick")
         for s in (*TIMING_STAGES, "compute")
@@ -93,6 +95,7 @@ class TickLog:
         self.f64["load.raw_shift_mm"].fill(np.nan)
         self.f64["shell.anchor_n"].fill(np.nan)
         self.f64["shell.anchor_shift_mm"].fill(np.nan)
+        self.f64["shell.teacher_n"].fill(np.nan)
         self.tactile = np.zeros((self.capacity, N_TAXELS), dtype=np.uint16)
         self.pose = np.zeros((self.capacity, 7))
         self.sim_columns = sim_columns

@@ -145,6 +145,7 @@ class RunLogWriter:
         # a grip layout's last two inputs; NaN on the other layouts.
         self._anchor_n = ctrl.log.f64["shell.anchor_n"]
         self._anchor_shift = ctrl.log.f64["shell.anchor_shift_mm"]
+        self._teacher = ctrl.log.f64["shell.teacher_n"]
         self._grip_x = ctrl.features.policy_x if ctrl.features.layout.grip else None
         ctrl.on_tick.append(self._after_tick)
         #: What the episode's meta.json entry gets at the close (e.g. a takeover's ``marks``).
@@ -161,6 +162,8 @@ class RunLogWriter:
         if self._grip_x is not None:
             self._anchor_shift[k] = self._grip_x[-2]
             self._anchor_n[k] = self._grip_x[-1]
+            teacher = ctrl.shell.teacher_n
+            self._teacher[k] = math.nan if teacher is None else teacher
         m = self.recorder.meta["controller"]
         if m["release_tick"] is None and ctrl.fsm.inputs.release_requested:
             m["release_tick"] = int(ctrl.log.i64["frame_index"][k])

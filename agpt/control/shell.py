@@ -106,11 +106,12 @@ class GripShell:
     def _end_probe(self, force_n: float, shift_mm: float) -> None:
         """Real-time. The anchor is the force read now (at least the probe's floor); the
         policy's asks start from the present set-point."""
-        self.probing = False
         # From the eased grip the wall is loaded again, along a curve of its own: the initial
         # grasp's points, taken before the ease, with the new ones bend the fit's parabola
         # early: the cap they gave stopped the milk bottle's pours well below its crush force.
-        self.crush.restart_fit()
+        if self.probing:
+            self.crush.restart_fit()
+        self.probing = False
         self.anchor_n = max(force_n, PROBE_FLOOR_FRACTION * self.cfg.grip_min_n)
         self.anchor_shift_mm = shift_mm
         for k in range(CONFIRM_TICKS):

@@ -55,6 +55,7 @@ from agpt.data.schema import (
     POSE_LAYOUT,
     SCHEMA_VERSION,
     SIM_COLUMNS,
+    SPAN_MARKS,
     TACTILE_LAYOUT,
     Column,
     Schema,
@@ -1065,7 +1066,7 @@ def _marks_of(
         kind = name[len(MARK_PREFIX) :]
         v = np.asarray(data.column(name).slice(a, b - a).to_numpy(zero_copy_only=False), dtype=bool)
         idx = np.flatnonzero(v)
-        if kind == "unstable":
+        if kind in SPAN_MARKS:
             runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1) if idx.size else []
             per_frame += [
                 {"kind": kind, "frame": int(r[0]), "source": "key", "end_frame": int(r[-1])}

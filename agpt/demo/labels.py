@@ -48,7 +48,7 @@ import numpy as np
 import numpy.typing as npt
 import pyarrow as pa
 
-from agpt.data.schema import DFORCE_HORIZON_S, LABEL_COLUMNS
+from agpt.data.schema import DFORCE_HORIZON_S, LABEL_COLUMNS, SPAN_MARKS
 from agpt.hardware.base import UNITS_MAX
 
 #: Every mark kind and what it means (the key that makes it during teleoperation).
@@ -64,7 +64,7 @@ MARK_KINDS: dict[str, str] = {
     "takeover": "a person set the grip over these ticks of a running learned grip [f, s]",
 }
 #: Marks that cover ticks ``frame`` .. ``end_frame`` (the others are a moment).
-SPAN_KINDS = ("unstable", "takeover")
+SPAN_KINDS = SPAN_MARKS
 #: Who made a mark.
 MARK_SOURCES = ("key", "sensor", "suggestion", "truth")
 #: Marks that segment an episode (``contact`` alone does not).

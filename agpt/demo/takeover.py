@@ -1,6 +1,6 @@
 """Human-gated DAgger on a running learned grip: a person corrects it from the terminal.
 
-    agpt-teleop --policy --sim milk_bottle --out runs/corrections
+    agpt-teleop --policy --sim spice_jar --out runs/corrections
     agpt-teleop --policy --gripper-port /dev/ttyUSB0 --tactile-port /dev/ttyACM0 \
         --object-width-mm 58 --out runs/corrections
 
@@ -9,8 +9,9 @@ docs/controller.md "Learned grip"); the operator takes the grip over with the te
 force keys and hands it back:
 
 ``f`` firmer / ``s`` softer
-    take the grip over: the set-point :data:`STEP` up / down from where it is now (again to go
-    on); the safety shell still guards it (floor, force cap, crush cap, rate limits);
+    take the grip over: the operator's set-point :data:`STEP` times the present one, or the
+    present one over it (again to go on; kept within the shell's floor and caps, which still
+    guard it, with its rate limits);
 ``h`` or space
     hand the grip back to the policy;
 ``x``
@@ -18,13 +19,14 @@ force keys and hands it back:
 ``q``
     end the run (the gripper is left safe, the log closed).
 
-Each takeover becomes a ``takeover`` mark over its ticks, from the first key to the hand-back
-(or the end of the hold); the controller's own states give the ``contact``, ``stable`` (the
-lift starts) and ``lifted`` (the first hold) marks, so that ``agpt-dataset build --logs`` labels
-the run as a demonstration: the takeover ticks are its ``takeover`` segments, in the adaptation
-set, where ``action.force`` is the person's grip and ``shell.anchor_n`` the anchor the policy
-read (agpt.demo.labels). The marks go into the episode's ``meta.json`` entry at the close and,
-as they are made, into the log's ``marks.jsonl`` (a crash keeps them).
+Each takeover becomes a ``takeover`` mark over its ticks, from the tick after the first key
+(the first the operator's ask reaches) to the hand-back (or the end of the hold); the
+controller's own states give the ``contact``, ``stable`` (the lift starts) and ``lifted`` (the
+first hold) marks, so that ``agpt-dataset build --logs`` labels the run as a demonstration: the
+takeover ticks are its ``takeover`` segments, in the adaptation set, where ``shell.teacher_n`` is
+the person's ask (``action.force`` the grip the shell let through) and ``shell.anchor_n`` the
+anchor the policy read (agpt.demo.labels). The marks go into the episode's ``meta.json`` entry
+at the close and, as they are made, into the log's ``marks.jsonl`` (a crash keeps them).
 
 Keys are read and the status line drawn by a thread; the tick only takes the keys it left
 (:meth:`Takeover.on_tick`: no I/O, nothing formatted). On the simulator the hook also paces the
@@ -46,8 +48,8 @@ from agpt.control.states import State
 from agpt.demo.labels import MARKS_SIDECAR, Mark
 from agpt.demo.teleop_keys import KEYS, read_keys
 
-#: A force key moves the operator's set-point by this fraction of the present one.
-STEP = 0.25
+#: A force key multiplies the operator's set-point by this factor (f) or divides it (s).
+STEP = 1.25
 #: The status line is redrawn this often (Hz).
 STATUS_HZ = 10.0
 HELP = (
@@ -68,6 +70,7 @@ class Takeover:
         self.pace = pace
         self._wall0: float | None = None
         self._t0 = 0.0
+        self._t_start: float | None = None
         self.fd = fd
         self.out = out
         self.log_dir = log_dir
@@ -94,9 +97,11 @@ class Takeover:
             act = KEYS.get(self._keys.popleft())
             if act in ("firmer", "softer") and state in _HELD and not shell.probing:
                 base = shell.teacher_n if shell.teacher_n is not None else shell.force_n
-                shell.teacher_n = base * (1.0 + STEP if act == "firmer" else 1.0 / (1.0 + STEP))
+                want = base * STEP if act == "firmer" else base / STEP
+                # Within what the shell lets through: a key past a cap would otherwise seem dead.
+                shell.teacher_n = min(max(want, ctrl.cfg.grip_min_n), shell.cap_n)
                 if self._since is None:
-                    self._since = k
+                    self._since = k + 1  # this tick's row holds the policy's set-point
                     self.takeovers += 1
             elif act == "hold":
                 self._hand_back(k)
@@ -121,7 +126,8 @@ class Takeover:
     def _hand_back(self, last: int) -> None:
         if self._since is None:
             return
-        self.marks.append(Mark("takeover", self._since, "key", end_frame=max(last, self._since)))
+        if last >= self._since:  # not when the hold ended on the key's own tick
+            self.marks.append(Mark("takeover", self._since, "key", end_frame=last))
         self._since = None
         self.ctrl.shell.teacher_n = None
 
@@ -173,8 +179,10 @@ class Takeover:
     def status_line(self) -> str:
         c = self.ctrl
         who = "OPERATOR" if c.shell.teacher_n is not None else "policy"
+        if self._t_start is None:
+            self._t_start = c.backend.now_s()  # the hardware's clock is the machine's
         return (
-            f"\r\x1b[Kt={c.backend.now_s():6.2f}s {c.fsm.state.value:<13s} grip "
+            f"\r\x1b[Kt={c.backend.now_s() - self._t_start:6.2f}s {c.fsm.state.value:<13s} grip "
             f"{c.shell.force_n:5.2f} N ({who}) anchor {c.shell.anchor_n:4.2f} N "
             f"takeovers {self.takeovers} marks {len(self.marks)}"
         )

@@ -109,7 +109,7 @@ class DaggerConfig:
     batch_size: int = 128
     seed: int = 0
     #: Datasets of people's corrections (agpt-dataset build of agpt-teleop --policy runs):
-    #: their takeover ticks join every round's set, the person's grip as the label
+    #: their takeover ticks join every round's set, the person's ask as the label
     #: (:func:`correction_windows`).
     corrections: tuple[str, ...] = ()
 
@@ -301,11 +301,10 @@ def correction_windows(
 ) -> tuple[F32, F64, npt.NDArray[np.int8], F64, F64]:
     """The takeover ticks of a dataset built from corrected runs of the learned grip
     (agpt.demo.takeover): windows of the inputs the policy read (rebuilt from the log's skin,
-    load cue and probe columns), the person's grip there (``action.force`` in N) as the label,
-    the grip read (``keep``) and the anchor the policy read. Segment kind 1 (a disturbance: a
-    person steps in when the grip is wrong)."""
+    load cue and probe columns), the person's ask there (``shell.teacher_n``, N) as the label,
+    as the simulated teacher's ask labels a rollout, the grip read (``keep``) and the anchor the
+    policy read. Segment kind 1 (a disturbance: a person steps in when the grip is wrong)."""
     from agpt.data.reader import read_log
-    from agpt.hardware.base import UNITS_MAX
     from agpt.layout import Layout
     from agpt.learning.sets import load_episode_features
 
@@ -313,26 +312,23 @@ def correction_windows(
     feats = load_episode_features(data_dir, layout=layout)
     log = read_log(data_dir / "episodes")
     t = log.table
-    for col in ("label.segment", "action.force", "observation.force_n", "shell.anchor_n"):
+    for col in ("label.segment", "shell.teacher_n", "observation.force_n", "shell.anchor_n"):
         if col not in t.column_names:
             raise ValueError(f"{data_dir / 'episodes'}: column {col!r} missing")
     ep = t.column("episode_index").to_numpy()
     order = np.lexsort((t.column("frame_index").to_numpy(), ep))
     ep = ep[order]
     seg = np.asarray(t.column("label.segment").to_pylist(), dtype=object)[order]
-    units = t.column("action.force").to_numpy().astype(np.float64)[order]
+    ask = t.column("shell.teacher_n").to_numpy().astype(np.float64)[order]
     keep = t.column("observation.force_n").to_numpy().astype(np.float64)[order]
     anchor = t.column("shell.anchor_n").to_numpy().astype(np.float64)[order]
-    scale = {int(e["episode_index"]): e.get("max_force_n") for e in log.meta.get("episodes", [])}
     parts = []
     for e, x in sorted(feats.policy.items()):
         rows = np.flatnonzero(ep == e)
-        taken = seg[rows] == "takeover"
+        taken = (seg[rows] == "takeover") & np.isfinite(ask[rows])
         if not taken.any():
             continue
-        if not scale.get(e):
-            raise ValueError(f"{data_dir}: episode {e} has no max_force_n (the force scale)")
-        y = np.where(taken, units[rows] * float(scale[e]) / UNITS_MAX, np.nan)
+        y = np.where(taken, ask[rows], np.nan)
         kind = np.ones(len(rows), np.int8)
         parts.append(windows_of(x, y, window_steps, every, 0, kind, keep[rows], anchor[rows]))
     if not parts:
@@ -485,6 +481,18 @@ def run_dagger(
     best: tuple[tuple[float, float], int] | None = None
     group = 0
     try:
+        # People's corrections, first (a bad set fails before the simulations): in every round's
+        # set, each dataset one group.
+        for data in cfg.corrections:
+            w, y, seg, kp, an = correction_windows(Path(data), cfg.window_steps, cfg.every)
+            xs.append(w)
+            ys.append(y)
+            segs.append(seg)
+            keeps.append(kp)
+            anchors.append(an)
+            gs.append(np.full(len(y), group))
+            group += 1
+            print(f"corrections: {len(y)} labelled ticks from {data}", file=sys.stderr)
         # The teacher's own runs of the same specs, for the grip against the truth bound.
         bound_specs = [
             replace(r.spec, controller="truth_bound", models_dir="")
@@ -496,17 +504,6 @@ def run_dagger(
             for row in ex.map(safe_run, bound_specs):
                 _tick(bar, row)
                 bound_rows.append(row)
-        # People's corrections: in every round's set, each dataset one group.
-        for data in cfg.corrections:
-            w, y, seg, kp, an = correction_windows(Path(data), cfg.window_steps, cfg.every)
-            xs.append(w)
-            ys.append(y)
-            segs.append(seg)
-            keeps.append(kp)
-            anchors.append(an)
-            gs.append(np.full(len(y), group))
-            group += 1
-            print(f"corrections: {len(y)} labelled ticks from {data}", file=sys.stderr)
         # Round 0 is the teacher's own driving through the shell (behaviour cloning); the
         # controller loads an untrained policy of the right shape that nothing reads.
         _export_round(_untrained(cfg, layout), work_dir / "round-1", layout, {"dagger_round": -1})

@@ -86,10 +86,16 @@ def check_takeover_log(run: Path, tmp_path: Path) -> Path:
     assert tk["end_frame"] > tk["frame"]
     t = log.table
     force = t.column("action.force").to_numpy().astype(float)
+    ask = t.column("shell.teacher_n").to_numpy()
+    span = slice(tk["frame"], tk["end_frame"] + 1)
+    # The mark starts on the first tick the operator's ask reached, and ends at the hand-back.
+    assert np.isnan(ask[tk["frame"] - 1]) and np.isfinite(ask[span]).all()
+    assert np.isnan(ask[tk["end_frame"] + 1])
     before = force[tk["frame"] - 1]
     # Two 'f's: the operator's set-point 1.25^2 over the grip at the first key (the shell
     # rises to it at its rate, in units rounded up).
-    assert force[tk["frame"] : tk["end_frame"] + 1].max() >= 1.4 * before, (before, tk)
+    assert force[span].max() >= 1.4 * before, (before, tk)
+    assert ask[span].max() == pytest.approx(ask[tk["frame"]] * 1.25)
     sidecar = (run / "marks.jsonl").read_text().splitlines()
     assert json.loads(sidecar[-1])["marks"] == ep["marks"]
     out = tmp_path / "set"
@@ -113,8 +119,7 @@ def check_takeover_log(run: Path, tmp_path: Path) -> Path:
     w, y, kind, keep, anchor = correction_windows(out, window_steps=16, every=1)
     n_taken = tk["end_frame"] - tk["frame"] + 1
     assert w.shape == (n_taken, 16, 4) and (kind == 1).all()
-    scale = float(log.meta["info"]["max_force_n"]) / 1000.0
-    np.testing.assert_allclose(y, force[tk["frame"] : tk["end_frame"] + 1] * scale)
+    np.testing.assert_allclose(y, ask[span])
     assert (anchor > 0.0).all() and np.isfinite(keep).all()
     return out
 
@@ -122,8 +127,8 @@ def check_takeover_log(run: Path, tmp_path: Path) -> Path:
 def test_teleop_policy_on_the_simulator(tmp_path: Path) -> None:
     out = tmp_path / "runs"
     argv = [
-        sys.executable, "-m", "agpt.cli.teleop", "--policy", "--sim", "wine_bottle",
-        "--objects", "test", "--out", str(out), "--duration", "9", "--speed-factor", "3",
+        sys.executable, "-m", "agpt.cli.teleop", "--policy", "--sim", "spice_jar",
+        "--out", str(out), "--duration", "9", "--speed-factor", "3",
     ]  # fmt: skip
     text = drive(
         argv,
@@ -131,7 +136,8 @@ def test_teleop_policy_on_the_simulator(tmp_path: Path) -> None:
         tmp_path,
     )
     assert "takeovers: 1" in text, text[-2000:]
-    data = check_takeover_log(out / "sim_wine_bottle_learned_seed0", tmp_path)
+    (run,) = out.glob("sim_spice_jar_learned_seed0_*/")  # each session its own directory
+    data = check_takeover_log(run, tmp_path)
     # The corrections join a DAgger run's set (one round on one light object).
     from agpt.eval.dagger import DaggerConfig, correction_windows, run_dagger
     from agpt.executors import ProcessExecutor
