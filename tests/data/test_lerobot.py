@@ -530,3 +530,24 @@ def test_export_replaces_only_a_lerobot_dataset(made: dict[str, Path], tmp_path:
                          "--quiet", "--out", str(ex), "--overwrite"]) == 0  # fmt: skip
     assert _info(ex)["total_episodes"] == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ex", "notes"]
+
+
+def test_span_marks_come_back_from_the_mark_columns_alone() -> None:
+    """A LeRobot dataset without agpt's stored marks: the marks are rebuilt from the mark.*
+    columns, a span kind (unstable, takeover) as one mark per run of ticks with its end."""
+    from agpt.data.lerobot import _marks_of
+    from agpt.demo.labels import marks_from_json
+
+    n = 20
+    takeover = np.zeros(n, dtype=bool)
+    takeover[5:10] = True
+    stable = np.zeros(n, dtype=bool)
+    stable[3] = True
+    data = pa.table({"mark.takeover": takeover, "mark.stable": stable})
+    marks = _marks_of(data, 0, n, pa.table({"episode_index": [0]}), 0, "episode 0")
+    assert marks is not None
+    assert sorted(marks, key=lambda m: m["frame"]) == [
+        {"kind": "stable", "frame": 3, "source": "key"},
+        {"kind": "takeover", "frame": 5, "source": "key", "end_frame": 9},
+    ]
+    marks_from_json(marks)  # valid marks (a takeover needs its end)
