@@ -53,7 +53,7 @@ class GripLaw:
         # The skins' own squeeze per newton, in opening units: what of the fingers' travel is
         # not the wall's (a device fact, like the stroke).
         self.skin_units_per_n = UNITS_MAX / (stroke_mm * pad.skin_stiffness_n_per_mm)
-        # Least-squares sums of the limit-load fit (zeroed by _restart_fit, made once).
+        # Least-squares sums of the limit-load fit (zeroed by restart_fit, made once).
         self._sx = [0.0, 0.0, 0.0, 0.0, 0.0]
         self._sxf = [0.0, 0.0, 0.0]
         self._before_slip = [0.0] * 7
@@ -71,7 +71,7 @@ class GripLaw:
         self.cap_n = self.max_force_n  # the knee, once found
         self.knee_found = False
         self.slips = 0
-        self._restart_fit()
+        self.restart_fit()
         self._x_max = 0.0  # the most squeeze seen past the first point, over the whole grasp
         # The last slip's undo record (unload()): level, floor, trend, ratio, ratio floor,
         # sensed load, transient; made once, filled by slip().
@@ -97,12 +97,8 @@ class GripLaw:
         self.easing = False
 
     def restart_fit(self) -> None:
-        """Real-time. Forget the limit-load fit's points (not the cap they gave): the wall is
-        loaded again from an eased grip, a new force-squeeze curve."""
-        self._restart_fit()
-
-    def _restart_fit(self) -> None:
-        """Real-time. Forget the limit-load fit's points (not the cap they gave)."""
+        """Real-time. Forget the limit-load fit's points (not the cap they gave): a new grasp,
+        or the wall loaded again from an eased grip along a curve of its own."""
         self._anchor_opening = -1.0  # the opening at the first point (x = 0)
         self._last_point_n = 0.0  # the force of the last point taken
         # Least-squares sums for F = c0 + c1 x + c2 x^2 over the points (x = squeeze, units).
@@ -130,7 +126,7 @@ class GripLaw:
         # under position control and the force lags the squeeze, so those points bend the
         # curve less than the wall does and the vertex lands well above the limit load
         # (docs/controller.md, "Crush"). The cap they gave stays until new points refine it.
-        self._restart_fit()
+        self.restart_fit()
         self.probing = c.lift_probe_rate > 0.0
         boost = 0.0 if self.probing else c.lift_boost
         f = min(max(force_n * (1.0 + boost), c.grip_min_n), self.cap_n)

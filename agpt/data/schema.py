@@ -128,11 +128,11 @@ BASE_COLUMNS: tuple[Column, ...] = (
     _c("phase", "string", "", "demonstrator phase or controller FSM state"),
 )
 
-#: Labels known to demonstrators and the dataset builder (defaults = unknown).
 #: Mark kinds that cover ticks ``frame`` .. ``end_frame`` (agpt.demo.labels; a LeRobot export
 #: writes them as a ``mark.*`` column over every tick of the span).
 SPAN_MARKS = ("unstable", "takeover")
 
+#: Labels known to demonstrators and the dataset builder (defaults = unknown).
 LABEL_COLUMNS: tuple[Column, ...] = (
     _c("label.stable", "int8", "", "1 stable, 0 unstable (to drop), -1 unknown", -1),
     _c(

@@ -26,7 +26,7 @@ Marks (``kind``, the tick ``frame`` it refers to, ``source``):
 ``discard``        this demonstration is not used (key ``k``)
 ``takeover``       ticks ``frame`` .. ``end_frame`` of a hold where a person set the grip over
                    a running learned grip (``agpt-teleop --policy``, agpt.demo.takeover):
-                   ``action.force`` there is the person's correction
+                   the log's ``shell.teacher_n`` there is the person's ask
 =================  =========================================================================
 
 Segments, in the order they are written to ``label.segment`` (a later one shows over an
@@ -63,8 +63,6 @@ MARK_KINDS: dict[str, str] = {
     "discard": "do not use this demonstration [k]",
     "takeover": "a person set the grip over these ticks of a running learned grip [f, s]",
 }
-#: Marks that cover ticks ``frame`` .. ``end_frame`` (the others are a moment).
-SPAN_KINDS = SPAN_MARKS
 #: Who made a mark.
 MARK_SOURCES = ("key", "sensor", "suggestion", "truth")
 #: Marks that segment an episode (``contact`` alone does not).
@@ -93,7 +91,7 @@ class Mark:
     kind: str
     frame: int
     source: str = "key"
-    end_frame: int | None = None  # span kinds only (SPAN_KINDS): the last tick of the interval
+    end_frame: int | None = None  # span kinds only (SPAN_MARKS): the last tick of the interval
     note: str = ""
 
     def __post_init__(self) -> None:
@@ -101,9 +99,9 @@ class Mark:
             raise MarkError(f"unknown mark kind {self.kind!r} (known: {', '.join(MARK_KINDS)})")
         if self.source not in MARK_SOURCES:
             raise MarkError(f"mark {self.kind!r}: unknown source {self.source!r}")
-        if (self.end_frame is None) == (self.kind in SPAN_KINDS):
+        if (self.end_frame is None) == (self.kind in SPAN_MARKS):
             raise MarkError(
-                f"mark {self.kind!r}: end_frame is for {' and '.join(SPAN_KINDS)} marks only, "
+                f"mark {self.kind!r}: end_frame is for {' and '.join(SPAN_MARKS)} marks only, "
                 "and they need one"
             )
         if self.end_frame is not None and self.end_frame < self.frame:
@@ -260,18 +258,17 @@ def segments_from_marks(
     stray = [e for e in ends if not any(s <= e for s in starts)]
     if stray:
         seg.notes.append(f"'disturb_end' at frames {stray} without a start: not used")
-    for m in by["unstable"]:
-        assert m.end_frame is not None
-        if hold is None or m.end_frame < hold[0] or m.frame > hold[1]:
-            seg.notes.append(f"'unstable' {m.frame}..{m.end_frame} outside the hold: not used")
-            continue
-        seg.unstable.append((max(m.frame, hold[0]), min(m.end_frame, hold[1])))
-    for m in by["takeover"]:
-        assert m.end_frame is not None
-        if hold is None or m.end_frame < hold[0] or m.frame > hold[1]:
-            seg.notes.append(f"'takeover' {m.frame}..{m.end_frame} outside the hold: not used")
-            continue
-        seg.spans.append(("takeover", max(m.frame, hold[0]), min(m.end_frame, hold[1])))
+    for kind in SPAN_MARKS:
+        for m in by[kind]:
+            assert m.end_frame is not None
+            if hold is None or m.end_frame < hold[0] or m.frame > hold[1]:
+                seg.notes.append(f"{kind!r} {m.frame}..{m.end_frame} outside the hold: not used")
+                continue
+            span = (max(m.frame, hold[0]), min(m.end_frame, hold[1]))
+            if kind == "unstable":
+                seg.unstable.append(span)
+            else:
+                seg.spans.append((kind, *span))
     return seg
 
 

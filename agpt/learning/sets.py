@@ -22,9 +22,13 @@ F64 = npt.NDArray[np.float64]
 F32 = npt.NDArray[np.float32]
 
 
-#: The run-log columns the learned grip's inputs read beyond the skin (agpt.control.runlog):
-#: the raw load cue and the lift probe's result, in features_from_log's order.
-GRIP_LOG_COLUMNS = ("load.raw_shift_mm", "shell.anchor_shift_mm", "shell.anchor_n")
+#: The run-log columns the learned grip's inputs read beyond the skin (agpt.control.runlog),
+#: by features_from_log's keyword: the raw load cue and the lift probe's result.
+GRIP_LOG_COLUMNS = {
+    "load_shift_mm": "load.raw_shift_mm",
+    "anchor_shift_mm": "shell.anchor_shift_mm",
+    "anchor_n": "shell.anchor_n",
+}
 
 
 class TrainingDataError(ValueError):
@@ -71,12 +75,12 @@ def load_episode_features(
         "observation.tactile",
         "observation.opening",
         "observation.pose",
-        *(GRIP_LOG_COLUMNS if layout.grip else ()),
+        *(GRIP_LOG_COLUMNS.values() if layout.grip else ()),
     ):
         if col not in t.column_names:
             why = (
                 " (the learned grip's inputs: a run of the learned grip)"
-                if col in GRIP_LOG_COLUMNS
+                if col in GRIP_LOG_COLUMNS.values()
                 else ""
             )
             raise TrainingDataError(f"{path}: column {col!r} missing{why}")
@@ -92,7 +96,8 @@ def load_episode_features(
     order = np.lexsort((frame, ep))
     ep, frame = ep[order], frame[order]
     counts, opening, pose = counts[order], opening[order], pose[order]
-    grip = [t.column(c).to_numpy()[order] for c in GRIP_LOG_COLUMNS] if layout.grip else None
+    grip_columns = GRIP_LOG_COLUMNS if layout.grip else {}
+    grip = {k: t.column(c).to_numpy()[order] for k, c in grip_columns.items()}
     bounds = np.flatnonzero(np.diff(ep)) + 1
     for rows in np.split(np.arange(len(ep)), bounds):
         if not len(rows):
@@ -106,15 +111,7 @@ def load_episode_features(
             raise TrainingDataError(
                 f"{path}: episode {e}: tactile calibration failed: {exc}"
             ) from exc
-        cues = {}
-        if grip is not None:
-            cues = dict(
-                zip(
-                    ("load_shift_mm", "anchor_shift_mm", "anchor_n"),
-                    (c[rows] for c in grip),
-                    strict=True,
-                )
-            )
+        cues = {k: v[rows] for k, v in grip.items()}
         s, p, g = features_from_log(counts[rows], opening[rows], pose[rows], cal, layout, **cues)
         out.stability[e], out.policy[e], out.grasp[e] = s, p, g
     if not out.stability:

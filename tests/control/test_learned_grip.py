@@ -276,7 +276,7 @@ def test_a_run_log_rebuilds_what_the_learned_grip_read(tmp_path: Path) -> None:
         ctrl.run(ep.duration_s)
     table = read_log(w.path).table
     assert table.num_rows == len(seen) == ctrl.log.n
-    cues = [table.column(c).to_numpy() for c in GRIP_LOG_COLUMNS]
+    cues = [table.column(c).to_numpy() for c in GRIP_LOG_COLUMNS.values()]
     assert np.nanmax(cues[2]) > 0.0  # the probe ended: the anchor is a force
     counts = np.asarray(table.column("observation.tactile").to_pylist(), dtype=np.int64)
     opening = table.column("observation.opening").to_numpy()
