@@ -301,8 +301,8 @@ def test_train_and_run_the_lab_models_on_hardware(
     try:
         cfg = tmp / "ctrl.toml"
         # The lab models, trained for seconds on a few demonstrations, grasp the 110 g jar at
-        # about what it needs (0.98 N); one CI run's jar slid 18 mm in the lift and counted as
-        # dropped. A floor over the need keeps the run about the pipeline, not their margin.
+        # about what it needs (0.98 N); in one CI run the jar slid past the drop distance in the
+        # lift. A floor over the need keeps the run about the pipeline, not their margin.
         cfg.write_text("[controller]\nwatchdog_ms = 300.0\ngrip_min_n = 1.5\n")
         proc = subprocess.run(
             [
